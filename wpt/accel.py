@@ -1,9 +1,12 @@
 """wpt's own ray-casting acceleration structure: a two-level BVH built on the host in numpy.
 
-Bottom level: one binary BVH per distinct mesh shape (full-sweep SAH, leaves of at most
-:data:`LEAF_SIZE` triangles). Each inner node stores the boxes of *both* children, so a traversal
-step loads one node and tests two boxes. Triangles are stored in leaf order as their three
-vertices (no index indirection). Meshes that are translated copies of one another (the ladder's
+Bottom level: one BVH per distinct mesh shape, built binary (full-sweep SAH, leaves of at most
+:data:`LEAF_SIZE` triangles) and collapsed to :data:`WIDTH`-wide nodes (each node takes the
+children of its largest-area inner child until it holds four; Wald et al. 2008, "Getting rid of
+packets", and Embree's BVH4). A wide node stores its children's boxes in structure-of-arrays
+layout (x-min of all four children, then y-min, ...), so one traversal step loads one 112-byte
+record and tests four boxes with 4-wide vector arithmetic. Triangles are stored in leaf order as
+their three vertices (no index indirection). Meshes that are translated copies of one another (the ladder's
 spheres) share one bottom-level BVH: the top level is a short list of instances (translation +
 world box) that the traversal walks in order of entry distance.
 
@@ -19,7 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 
 LEAF_SIZE = 4
-MAX_DEPTH = 40  # the traversal stack holds 48 entries
+#: traversal stack entries per BVH level (wpt.traverse); :func:`collapse` checks the need
+STACK = 64
+MAX_DEPTH = 40  # past this depth a node becomes a leaf as soon as it fits one (<= 7 triangles)
 
 
 @dataclass
@@ -34,6 +39,11 @@ class Blas:
 
 def _leaf_ref(first: int, count: int) -> int:
     return -1 - ((first << 3) | count)
+
+
+def build_wide(v: np.ndarray, f: np.ndarray) -> "Wide":
+    """The wide bottom-level BVH of a mesh: :func:`build_blas` then :func:`collapse`."""
+    return collapse(build_blas(v, f))
 
 
 def build_blas(v: np.ndarray, f: np.ndarray) -> Blas:
@@ -60,7 +70,7 @@ def build_bvh(tlo: np.ndarray, thi: np.ndarray, leaf_size: int) -> Blas:
     def split(idx, depth):
         """Full-sweep SAH over centroids sorted on each axis; (left, right) or None for a leaf."""
         n = len(idx)
-        if n <= leaf_size or depth >= MAX_DEPTH:
+        if n <= leaf_size or (depth >= MAX_DEPTH and n <= 7):
             return None
         best_cost, best = np.inf, None
         leaf_cost = n  # SAH relative to the node's area: intersecting every triangle
@@ -114,15 +124,82 @@ def build_bvh(tlo: np.ndarray, thi: np.ndarray, leaf_size: int) -> Blas:
     return Blas(lo[:, 0], hi[:, 0], lo[:, 1], hi[:, 1], np.asarray(child, np.int32), np.asarray(out_order, np.int64))
 
 
+WIDTH = 4
+
+
+@dataclass
+class Wide:
+    lo: np.ndarray  # (n, 3, WIDTH) child boxes, structure of arrays: lo[i, axis, slot]
+    hi: np.ndarray
+    child: np.ndarray  # (n, WIDTH) int: >= 0 wide node; < 0 leaf (as Blas.child); empty slots hold
+    #                    an inverted box (lo = +inf, hi = -inf) and an empty leaf
+    tri_order: np.ndarray
+
+
+def _area(lo: np.ndarray, hi: np.ndarray) -> float:
+    d = np.maximum(hi - lo, 0.0)
+    return float(d[0] * d[1] + d[1] * d[2] + d[2] * d[0])
+
+
+def collapse(b: Blas, width: int = WIDTH) -> Wide:
+    """Collapse a binary :class:`Blas` (node 0 holds the root in slot 0) into ``width``-wide
+    nodes: a wide node starts with a binary node's children and repeatedly replaces its
+    largest-area inner child by that child's two children while it has fewer than ``width``.
+    Leaves keep their triangle ranges; node 0 of the result is the root."""
+    def kids_of(i):
+        out = []
+        for slot, (lo, hi) in enumerate(((b.lo0[i], b.hi0[i]), (b.lo1[i], b.hi1[i]))):
+            ref = int(b.child[i, slot])
+            if ref < 0 and (-1 - ref) & 7 == 0:
+                continue  # an empty leaf (the root holder's second slot)
+            out.append((ref, lo, hi))
+        return out
+
+    los, his, childs = [], [], []
+    todo = [(kids_of(0), 0)]  # (children, wide node index to fill)
+    los.append(None), his.append(None), childs.append(None)
+    while todo:
+        kids, w = todo.pop()
+        while len(kids) < width:
+            inner = [k for k, (ref, lo, hi) in enumerate(kids) if ref >= 0]
+            if not inner:
+                break
+            j = max(inner, key=lambda k: _area(kids[k][1], kids[k][2]))
+            ref = kids[j][0]
+            kids = kids[:j] + kids_of(ref) + kids[j + 1:]
+        lo = np.full((3, width), np.inf)
+        hi = np.full((3, width), -np.inf)
+        ch = np.full(width, _leaf_ref(0, 0), np.int64)
+        for k, (ref, klo, khi) in enumerate(kids):
+            lo[:, k], hi[:, k] = klo, khi
+            if ref >= 0:
+                ch[k] = len(childs)
+                los.append(None), his.append(None), childs.append(None)
+                todo.append((kids_of(ref), int(ch[k])))
+            else:
+                ch[k] = ref
+        los[w], his[w], childs[w] = lo, hi, ch
+    # stack entries a traversal can hold: along each path, every node leaves up to (hit
+    # children - 1) entries behind
+    need = np.zeros(len(childs), np.int64)
+    for w in range(len(childs) - 1, -1, -1):  # children come after their parent
+        ch = childs[w]
+        n_kids = int(np.sum(np.isfinite(los[w][0])))
+        below = max([int(need[c]) for c in ch if c >= 0], default=0)
+        need[w] = max(n_kids - 1, 0) + below
+    if need[0] + 1 > STACK:
+        raise ValueError(f"BVH too deep for the traversal stack ({need[0] + 1} > {STACK} entries)")
+    return Wide(np.asarray(los, float).reshape(-1, 3, width), np.asarray(his, float).reshape(-1, 3, width),
+                np.asarray(childs, np.int64).reshape(-1, width), b.tri_order)
+
+
 @dataclass
 class SceneAccel:
     """Upload-ready arrays of the two-level BVH (see the module docstring)."""
 
-    node_lo0: np.ndarray
-    node_hi0: np.ndarray
-    node_lo1: np.ndarray
-    node_hi1: np.ndarray
-    node_child: np.ndarray  # (n, 2) int32, child refs local to the BLAS's node range
+    node_lo: np.ndarray  # (n, 3, WIDTH) child boxes of the wide nodes (see :class:`Wide`)
+    node_hi: np.ndarray
+    node_child: np.ndarray  # (n, WIDTH) int32, child refs local to the BLAS's node range
     tri_a: np.ndarray  # (m, 3) float32, local (instance) space
     tri_b: np.ndarray
     tri_c: np.ndarray
@@ -151,9 +228,10 @@ class SceneAccel:
             return wp.array(rec, dtype=dtype, device=device)
 
         a = Accel()
+        lo, hi = self.node_lo, self.node_hi
         a.nodes = records(Node, len(self.node_child), {
-            "lo0": self.node_lo0, "hi0": self.node_hi0, "lo1": self.node_lo1, "hi1": self.node_hi1,
-            "c0": self.node_child[:, 0], "c1": self.node_child[:, 1]})
+            "lox": lo[:, 0], "loy": lo[:, 1], "loz": lo[:, 2], "hix": hi[:, 0], "hiy": hi[:, 1], "hiz": hi[:, 2],
+            "child": self.node_child})
         a.tris = records(Tri, len(self.tri_a), {"a": self.tri_a, "b": self.tri_b, "c": self.tri_c, "face": self.tri_face})
         a.insts = records(Inst, len(self.inst_node0), {
             "lo": self.inst_lo, "hi": self.inst_hi, "offset": self.inst_offset,
@@ -204,7 +282,7 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None) -> Sce
     node0, tri0 = [], []
     n_nodes = n_tris = 0
     for local, f in blas_keys:
-        b = (blas_builder or build_blas)(local, f)
+        b = (blas_builder or build_wide)(local, f)
         node0.append(n_nodes)
         tri0.append(n_tris)
         node_parts.append(b)
@@ -217,14 +295,13 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None) -> Sce
     inst_lo = np.asarray([np.asarray(v, float).min(axis=0) for v, _ in meshes]).reshape(-1, 3)
     inst_hi = np.asarray([np.asarray(v, float).max(axis=0) for v, _ in meshes]).reshape(-1, 3)
     # top level: a BVH over the instance boxes, instances stored in its leaf order
-    tlas = build_bvh(inst_lo, inst_hi, 1)
+    tlas = collapse(build_bvh(inst_lo, inst_hi, 1))
     perm = tlas.tri_order
     node_parts.append(tlas)
     cat = lambda xs: np.concatenate(xs) if xs else np.zeros((0, 3))  # noqa: E731
     # tri_face holds the face index within the BLAS's mesh; the instance adds its face0
     return SceneAccel(
-        node_lo0=cat([b.lo0 for b in node_parts]), node_hi0=cat([b.hi0 for b in node_parts]),
-        node_lo1=cat([b.lo1 for b in node_parts]), node_hi1=cat([b.hi1 for b in node_parts]),
+        node_lo=np.concatenate([b.lo for b in node_parts]), node_hi=np.concatenate([b.hi for b in node_parts]),
         node_child=np.concatenate([b.child for b in node_parts]).astype(np.int32),
         tri_a=cat([t[:, 0] for t, _ in tri_parts]), tri_b=cat([t[:, 1] for t, _ in tri_parts]),
         tri_c=cat([t[:, 2] for t, _ in tri_parts]),
@@ -238,11 +315,11 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None) -> Sce
     )
 
 
-BUILDER_VERSION = 2
+BUILDER_VERSION = 3
 
 
-def build_blas_cached(v: np.ndarray, f: np.ndarray) -> Blas:
-    """:func:`build_blas`, memoized in wpt's disk cache (:mod:`wpt._cache`) by the bytes of
+def build_wide_cached(v: np.ndarray, f: np.ndarray) -> Wide:
+    """:func:`build_wide`, memoized in wpt's disk cache (:mod:`wpt._cache`) by the bytes of
     (v, f): building the 20k-triangle ladder sphere takes seconds in numpy, loading it
     milliseconds."""
     from wpt import _cache
@@ -251,13 +328,13 @@ def build_blas_cached(v: np.ndarray, f: np.ndarray) -> Blas:
     f = np.ascontiguousarray(f, np.int64)
 
     def make():
-        b = build_blas(v, f)
-        return {"lo0": b.lo0, "hi0": b.hi0, "lo1": b.lo1, "hi1": b.hi1, "child": b.child, "tri_order": b.tri_order}
+        b = build_wide(v, f)
+        return {"lo": b.lo, "hi": b.hi, "child": b.child, "tri_order": b.tri_order}
 
-    z = _cache.load_or_build("bvh", _cache.key("blas", BUILDER_VERSION, LEAF_SIZE, v, f), make)
-    return Blas(z["lo0"], z["hi0"], z["lo1"], z["hi1"], z["child"], z["tri_order"])
+    z = _cache.load_or_build("bvh", _cache.key("wide", BUILDER_VERSION, LEAF_SIZE, WIDTH, v, f), make)
+    return Wide(z["lo"], z["hi"], z["child"], z["tri_order"])
 
 
 def build_cached(meshes):
-    """:func:`build` with bottom-level BVHs memoized on disk (:func:`build_blas_cached`)."""
-    return build(meshes, blas_builder=build_blas_cached)
+    """:func:`build` with bottom-level BVHs memoized on disk (:func:`build_wide_cached`)."""
+    return build(meshes, blas_builder=build_wide_cached)

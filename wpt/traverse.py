@@ -4,8 +4,8 @@
 (``wp.mesh_query_ray``: the hit point is u a + v b + (1 - u - v) c for the face's vertices
 (a, b, c) in index order); ``any_hit(acc, o, d, tmax)`` returns whether anything lies in
 [0, tmax). Traversal: the top-level BVH over instance boxes and each instance's bottom-level
-BVH are walked near child first, each with a 48-entry stack of (node, entry distance) that skips
-entries beyond the current hit. Triangles use the watertight test of Woop, Benthin & Wald 2013 with the ray's shear
+BVH (4-wide nodes, :class:`Node`) are walked nearest child first, each with a 64-entry stack of
+(node, entry distance) that skips entries beyond the current hit. Triangles use the watertight test of Woop, Benthin & Wald 2013 with the ray's shear
 constants computed once per ray, as Warp's own ``intersect_ray_tri_woop`` does per triangle, and
 its edge functions computed exactly as Warp's ``diff_product`` (with its float64 fallback on
 edges), and Warp's choice of axes, so the two agree on hit and miss.
@@ -15,22 +15,26 @@ from __future__ import annotations
 
 import warp as wp
 
+from wpt.accel import STACK
+
 BIG = 1.0e30
 
-_stack_i = wp.types.vector(length=48, dtype=wp.int32)
-_stack_f = wp.types.vector(length=48, dtype=wp.float32)
+_stack_i = wp.types.vector(length=STACK, dtype=wp.int32)
+_stack_f = wp.types.vector(length=STACK, dtype=wp.float32)
 
 
 @wp.struct
 class Node:
-    """An inner node: the boxes of both children and their refs (>= 0 inner, < 0 leaf)."""
+    """A 4-wide inner node: its children's boxes in structure-of-arrays layout (slot k's box is
+    (lox[k], loy[k], loz[k]) .. (hix[k], hiy[k], hiz[k])) and their refs (>= 0 inner, < 0 leaf)."""
 
-    lo0: wp.vec3
-    hi0: wp.vec3
-    lo1: wp.vec3
-    hi1: wp.vec3
-    c0: wp.int32
-    c1: wp.int32
+    lox: wp.vec4
+    loy: wp.vec4
+    loz: wp.vec4
+    hix: wp.vec4
+    hiy: wp.vec4
+    hiz: wp.vec4
+    child: wp.vec4i
 
 
 @wp.struct
@@ -74,23 +78,26 @@ def _safe_inv(x: float):
 
 
 @wp.func
-def _slab(oi: wp.vec3, inv: wp.vec3, lo: wp.vec3, hi: wp.vec3, tmax: float):
-    """Entry distance of the ray into the box (clamped to >= 0), or BIG if it misses [0, tmax].
-    ``oi`` is origin * inv (precomputed), so each plane costs one multiply and one subtract."""
-    ax = lo[0] * inv[0] - oi[0]
-    bx = hi[0] * inv[0] - oi[0]
-    ay = lo[1] * inv[1] - oi[1]
-    by = hi[1] * inv[1] - oi[1]
-    az = lo[2] * inv[2] - oi[2]
-    bz = hi[2] * inv[2] - oi[2]
-    tn = wp.max(wp.max(wp.min(ax, bx), wp.min(ay, by)), wp.max(wp.min(az, bz), 0.0))
-    tf = wp.min(wp.min(wp.max(ax, bx), wp.max(ay, by)), wp.max(az, bz))
+def _box4(nd: Node, inv: wp.vec3, oi: wp.vec3, tmax: float):
+    """Entry and exit distances (tn, tf) of the ray into a wide node's four child boxes; child k
+    is hit where tn[k] <= tf[k]. ``oi`` is origin * inv (precomputed), so each plane costs one
+    multiply and one subtract; the ray's direction signs pick the near and far planes (Williams
+    et al. 2005), tn is clamped to >= 0 and tf to <= tmax."""
+    px = inv[0] >= 0.0
+    py = inv[1] >= 0.0
+    pz = inv[2] >= 0.0
+    tnx = wp.where(px, nd.lox, nd.hix) * inv[0] - wp.vec4(oi[0])
+    tfx = wp.where(px, nd.hix, nd.lox) * inv[0] - wp.vec4(oi[0])
+    tny = wp.where(py, nd.loy, nd.hiy) * inv[1] - wp.vec4(oi[1])
+    tfy = wp.where(py, nd.hiy, nd.loy) * inv[1] - wp.vec4(oi[1])
+    tnz = wp.where(pz, nd.loz, nd.hiz) * inv[2] - wp.vec4(oi[2])
+    tfz = wp.where(pz, nd.hiz, nd.loz) * inv[2] - wp.vec4(oi[2])
+    tn = wp.max(wp.max(tnx, tny), wp.max(tnz, wp.vec4(0.0)))
+    tf = wp.min(wp.min(tfx, tfy), tfz)
     # robust: widen the interval (Ize 2013's 2 gamma_3, plus the rounding of the precomputed
     # origin term) so rounding never drops a box the ray touches
-    tf = wp.min(tf * 1.0000004 + 1.0e-6 * wp.abs(tn), tmax)
-    if tn <= tf:
-        return tn
-    return BIG
+    tf = wp.min(tf * 1.0000004 + tn * 1.0e-6, wp.vec4(tmax))
+    return tn, tf
 
 
 @wp.struct
@@ -186,23 +193,6 @@ def _tri(r: Ray, o: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
 
 
 @wp.func
-def _visit(nd: Node, oi: wp.vec3, inv: wp.vec3, best_t: float):
-    """Test an inner node's two child boxes: (how many are hit, the nearer child, the farther
-    child, the farther one's entry distance)."""
-    ta = _slab(oi, inv, nd.lo0, nd.hi0, best_t)
-    tb = _slab(oi, inv, nd.lo1, nd.hi1, best_t)
-    if ta < BIG and tb < BIG:
-        if ta <= tb:
-            return 2, nd.c0, nd.c1, tb
-        return 2, nd.c1, nd.c0, ta
-    if ta < BIG:
-        return 1, nd.c0, nd.c0, ta
-    if tb < BIG:
-        return 1, nd.c1, nd.c1, tb
-    return 0, 0, 0, BIG
-
-
-@wp.func
 def _blas(acc: Accel, r: Ray, inst: int, t_best: float, any_hit: bool):
     """Traverse one instance's BLAS; returns (hit, t, slot, u, v) for hits closer than t_best."""
     ins = acc.insts[inst]
@@ -220,13 +210,26 @@ def _blas(acc: Accel, r: Ray, inst: int, t_best: float, any_hit: bool):
     best_v = float(0.0)
     while True:
         if ref >= 0:
-            n_hit, near, far, t_far = _visit(acc.nodes[node0 + ref], oi, r.inv, best_t)
-            if n_hit > 0:
-                if n_hit == 2:
-                    st[sp] = far
-                    stt[sp] = t_far
+            nd = acc.nodes[node0 + ref]
+            tn, tf = _box4(nd, r.inv, oi, best_t)
+            # push the hit children, nearest on top (insertion into the new top entries;
+            # any-hit queries skip the ordering)
+            base = sp
+            for k in range(4):
+                if tn[k] <= tf[k]:
+                    t = tn[k]
+                    j = sp
+                    if not any_hit:
+                        while j > base and stt[j - 1] < t:
+                            st[j] = st[j - 1]
+                            stt[j] = stt[j - 1]
+                            j -= 1
+                    st[j] = nd.child[k]
+                    stt[j] = t
                     sp += 1
-                ref = near
+            if sp > base:
+                sp -= 1
+                ref = st[sp]
                 continue
         else:
             code = -1 - ref
@@ -270,13 +273,26 @@ def _walk(acc: Accel, r: Ray, tmax: float, any_hit: bool):
     best_v = float(0.0)
     while True:
         if ref >= 0:
-            n_hit, near, far, t_far = _visit(acc.nodes[node0 + ref], oi, r.inv, best_t)
-            if n_hit > 0:
-                if n_hit == 2:
-                    st[sp] = far
-                    stt[sp] = t_far
+            nd = acc.nodes[node0 + ref]
+            tn, tf = _box4(nd, r.inv, oi, best_t)
+            # push the hit children, nearest on top (insertion into the new top entries;
+            # any-hit queries skip the ordering)
+            base = sp
+            for k in range(4):
+                if tn[k] <= tf[k]:
+                    t = tn[k]
+                    j = sp
+                    if not any_hit:
+                        while j > base and stt[j - 1] < t:
+                            st[j] = st[j - 1]
+                            stt[j] = stt[j - 1]
+                            j -= 1
+                    st[j] = nd.child[k]
+                    stt[j] = t
                     sp += 1
-                ref = near
+            if sp > base:
+                sp -= 1
+                ref = st[sp]
                 continue
         else:
             code = -1 - ref

@@ -213,6 +213,7 @@ class SceneAccel:
     tlas_node0: int  # first node of the top-level BVH over the instances
     build_seconds: float
     n_blas: int
+    inst_mesh: np.ndarray  # (k,) index of the instance's mesh in the list given to build()
 
     def upload(self, device="cpu"):
         """The :class:`wpt.traverse.Accel` struct with the arrays on ``device``."""
@@ -311,7 +312,7 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None) -> Sce
         inst_face0=np.asarray(face0, np.int32)[perm],
         inst_offset=np.asarray(offsets, float)[perm], inst_lo=inst_lo[perm], inst_hi=inst_hi[perm],
         tlas_node0=n_nodes,
-        build_seconds=time.perf_counter() - t0, n_blas=len(blas_keys),
+        build_seconds=time.perf_counter() - t0, n_blas=len(blas_keys), inst_mesh=np.asarray(perm, np.int64),
     )
 
 

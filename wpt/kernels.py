@@ -25,7 +25,7 @@ import warp as wp
 
 from wpt import _warp
 from wpt.bsdf import make_bsdf
-from wpt.traverse import Accel, any_hit, closest_hit
+from wpt.traverse import Accel, any_hit, closest_hit_slot
 from wpt.shading import INV_PI, cosine_hemisphere_pdf, onb_from_normal, sample_cosine_hemisphere, to_local, to_world
 
 
@@ -55,11 +55,26 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
 
     @wp.func
     def trace(acc: Accel, mesh: wp.uint64, o: wp.vec3, d: wp.vec3, tmax: float):
+        """(hit, t, face, u, v, instance). With wpt's BVH ``face`` is the triangle's slot (shared
+        by the instances of one shape) and the shading arrays are indexed by slot, materials by
+        instance; with a wp.Mesh ``face`` is the global face and the instance is 0."""
         if wp.static(own_accel):
-            return closest_hit(acc, o, d, tmax)
+            h, t, j, slot, u, v = closest_hit_slot(acc, o, d, tmax)
+            return h, t, slot, u, v, j
         else:
             q = wp.mesh_query_ray(mesh, o, d, tmax)
-            return q.result, q.t, q.face, q.u, q.v
+            return q.result, q.t, q.face, q.u, q.v, 0
+
+    @wp.func
+    def material_of(acc: Accel, face_mat: wp.array(dtype=int), face: int, inst: int):
+        """Material of a hit (>= 0), or -1 - the emitting triangle's index for a light."""
+        if wp.static(own_accel):
+            m = face_mat[inst]
+            if m < 0:
+                m -= acc.tris[face].face  # a light mesh's faces are consecutive emitters
+            return m
+        else:
+            return face_mat[face]
 
     @wp.func
     def occluded(acc: Accel, mesh: wp.uint64, o: wp.vec3, d: wp.vec3, tmax: float):
@@ -138,7 +153,7 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
             prev_delta = int(1)
             prev_n = wp.vec3(0.0, 0.0, 1.0)
             for depth in range(max_depth):
-                hit, qt, qface, qu, qv = trace(acc, mesh, ro, rd, 1.0e30)
+                hit, qt, qface, qu, qv, qinst = trace(acc, mesh, ro, rd, 1.0e30)
                 n_rays += wp.int64(1)
                 if not hit:
                     if wp.static(has_env):
@@ -148,7 +163,7 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
                             w = _power(prev_pdf, lp)
                         radiance += wp.cw_mul(beta, env) * w
                     break
-                m = face_mat[qface]
+                m = material_of(acc, face_mat, qface, qinst)
                 if m < 0:
                     if wp.static(has_area):
                         k = -1 - m

@@ -163,26 +163,38 @@ class Renderer:
             larea.append(area)
         V = np.concatenate(verts).astype(np.float32)
         F = np.concatenate(faces).astype(np.int32)
+        P = V[F]
+        fn = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+        fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
+        fmat = np.concatenate(fmat).astype(np.int32)
         if self.accel == "wpt":
             from wpt.accel import build_cached
 
-            self.accel_data = build_cached(parts)
-            self.acc = self.accel_data.upload(dev)
+            self.accel_data = ad = build_cached(parts)
+            self.acc = ad.upload(dev)
             self.mesh = None
             self.mesh_id = wp.uint64(0)
+            # shading data per triangle slot (shared by the instances of one shape; taken from
+            # the first instance's mesh, so only that copy's normals are ever read) and the
+            # material per instance (a light's: -1 - its first emitter, see kernels.material_of)
+            face0 = np.concatenate([[0], np.cumsum([len(f) for _, f in parts])])
+            slot_face = np.zeros(len(ad.tri_face), np.int64)
+            for j in range(len(ad.inst_mesh) - 1, -1, -1):
+                i = int(ad.inst_mesh[j])
+                n = len(parts[i][1])
+                slot_face[ad.inst_tri0[j]:ad.inst_tri0[j] + n] = face0[i] + ad.tri_face[ad.inst_tri0[j]:ad.inst_tri0[j] + n]
+            F, fn = F[slot_face], fn[slot_face]
+            fmat = fmat[face0[ad.inst_mesh]]
         else:
             from wpt.traverse import Accel
 
             self.mesh = wp.Mesh(points=wp.array(V, dtype=wp.vec3, device=dev), indices=wp.array(F.reshape(-1), dtype=int, device=dev))
             self.mesh_id = self.mesh.id
             self.acc = Accel()
-        P = V[F]
-        fn = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-        fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
         self.face_idx = wp.array(F, dtype=wp.vec3i, device=dev)
         self.face_n = wp.array(fn.astype(np.float32), dtype=wp.vec3, device=dev)
         self.normals = wp.array(np.concatenate(norms).astype(np.float32), dtype=wp.vec3, device=dev)
-        self.face_mat = wp.array(np.concatenate(fmat).astype(np.int32), dtype=int, device=dev)
+        self.face_mat = wp.array(fmat, dtype=int, device=dev)
 
         recs, rows, delta = [], [], []
         for m in s.materials:

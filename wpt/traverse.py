@@ -268,7 +268,8 @@ def _walk(acc: Accel, r: Ray, tmax: float, any_hit: bool):
     sp = int(0)
     ref = int(0)
     best_t = float(tmax)
-    best_face = int(-1)
+    best_inst = int(-1)
+    best_slot = int(-1)
     best_u = float(0.0)
     best_v = float(0.0)
     while True:
@@ -302,11 +303,12 @@ def _walk(acc: Accel, r: Ray, tmax: float, any_hit: bool):
                 h, t, s, u, v = _blas(acc, r, j, best_t, any_hit)
                 if h:
                     best_t = t
-                    best_face = acc.insts[j].face0 + acc.tris[s].face
+                    best_inst = j
+                    best_slot = s
                     best_u = u
                     best_v = v
                     if any_hit:
-                        return True, best_t, best_face, best_u, best_v
+                        return True, best_t, best_inst, best_slot, best_u, best_v
         found = bool(False)
         while sp > 0:
             sp -= 1
@@ -316,17 +318,30 @@ def _walk(acc: Accel, r: Ray, tmax: float, any_hit: bool):
                 break
         if not found:
             break
-    return best_face >= 0, best_t, best_face, best_u, best_v
+    return best_inst >= 0, best_t, best_inst, best_slot, best_u, best_v
 
 
 @wp.func
 def closest_hit(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float):
-    """(hit, t, face, u, v) of the nearest intersection in [0, tmax)."""
+    """(hit, t, face, u, v) of the nearest intersection in [0, tmax); ``face`` is the global face
+    index (the meshes' faces numbered consecutively in the order given to the build)."""
+    h, t, j, s, u, v = _walk(acc, make_ray(o, d), tmax, False)
+    face = int(-1)
+    if h:
+        face = acc.insts[j].face0 + acc.tris[s].face
+    return h, t, face, u, v
+
+
+@wp.func
+def closest_hit_slot(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float):
+    """(hit, t, instance, slot, u, v) of the nearest intersection in [0, tmax): the instance
+    (index into ``acc.insts``) and the triangle's slot in ``acc.tris`` (shared by all instances
+    of one mesh shape, so per-slot shading data stays small and cache-resident)."""
     return _walk(acc, make_ray(o, d), tmax, False)
 
 
 @wp.func
 def any_hit(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float):
     """Whether any triangle is hit in [0, tmax)."""
-    h, t, f, u, v = _walk(acc, make_ray(o, d), tmax, True)
+    h, t, j, s, u, v = _walk(acc, make_ray(o, d), tmax, True)
     return h

@@ -17,8 +17,8 @@ import pytest
 import warp as wp
 
 from wpt import _warp
-from wpt.accel import build
-from wpt.traverse import Accel, any_hit, closest_hit
+from wpt.accel import CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, build, convexity
+from wpt.traverse import Accel, any_hit, any_hit_skip, closest_hit, closest_hit_slot, skip_after
 
 
 @wp.kernel(enable_backward=False)
@@ -167,3 +167,85 @@ def test_renderer_with_wpt_bvh_matches_warp_mesh():
     diff = np.abs(imgs["wpt"] - imgs["warp"]).max(axis=2)
     assert np.isfinite(imgs["wpt"]).all()
     assert np.mean(diff > 1e-4) < 0.01, f"{np.mean(diff > 1e-4):.3%} of pixels differ"
+
+
+@wp.kernel(enable_backward=False)
+def _leave(acc: Accel, inst: wp.array(dtype=int), o: wp.array(dtype=wp.vec3), n: wp.array(dtype=wp.vec3),
+           d: wp.array(dtype=wp.vec3), t_skip: wp.array(dtype=float), t_all: wp.array(dtype=float),
+           skipped: wp.array(dtype=int), occ: wp.array(dtype=int)):
+    i = wp.tid()
+    sk = skip_after(acc, inst[i], n[i], d[i])
+    h, t, j, s, u, v = closest_hit_slot(acc, o[i], d[i], 1.0e30, sk)
+    h2, t2, j2, s2, u2, v2 = closest_hit_slot(acc, o[i], d[i], 1.0e30, -1)
+    t_skip[i] = wp.where(h, t, -1.0)
+    t_all[i] = wp.where(h2, t2, -1.0)
+    skipped[i] = wp.where(sk >= 0, 1, 0)
+    occ[i] = wp.where(any_hit_skip(acc, o[i], d[i], 1.0e30, sk) == any_hit(acc, o[i], d[i], 1.0e30), 1, 0)
+
+
+def _convex_meshes():
+    import trimesh
+
+    sph = trimesh.creation.icosphere(subdivisions=3)
+    v, f = np.asarray(sph.vertices, float), np.asarray(sph.faces, np.int64)
+    bowl = f[np.all(v[f][:, :, 2] < 0.2, axis=1)]  # an open cap: convex, not closed
+    tor = trimesh.creation.torus(major_radius=1.0, minor_radius=0.4)
+    quad = (np.array([[-4, -1.5, -4], [4, -1.5, -4], [4, -1.5, 4], [-4, -1.5, 4]], float), np.array([[0, 2, 1], [0, 3, 2]]))
+    return {
+        "sphere": ((v + [2.5, 0, 0], f), CONVEX_OUT),
+        "inverted sphere": ((v * 0.5 + [-2.5, 0, 0], f[:, ::-1]), CONVEX_IN),
+        "bowl": ((v + [0, 0, 2.5], bowl), CONVEX_OUT),
+        "torus": ((np.asarray(tor.vertices, float), np.asarray(tor.faces, np.int64)), CONVEX_NONE),
+        "quad": (quad, CONVEX_FLAT),
+    }
+
+
+def test_convexity_classes():
+    for name, ((v, f), want) in _convex_meshes().items():
+        assert convexity(v, f) == want, name
+
+
+def test_skipping_a_convex_instance_changes_no_hit():
+    """Rays leaving each surface (origin offset along the face normal, as the renderer does)
+    in random directions: skipping the instance skip_after names gives the same hit and the
+    same occlusion as tracing everything, on a sphere, an inward-wound sphere, an open cap, a
+    torus (not convex: never skipped) and a plane."""
+    _warp.init()
+    rng = np.random.default_rng(7)
+    ms = _convex_meshes()
+    meshes = [m for m, _ in ms.values()]
+    acc_data = build(meshes)
+    acc = acc_data.upload("cpu")
+    which = {int(m): j for j, m in enumerate(acc_data.inst_mesh)}
+    rows = []
+    for i, (v, f) in enumerate(meshes):
+        k = 3000
+        fi = rng.integers(0, len(f), k)
+        a, b, c = v[f[fi, 0]], v[f[fi, 1]], v[f[fi, 2]]
+        w = rng.dirichlet((1, 1, 1), k)
+        p = w[:, :1] * a + w[:, 1:2] * b + w[:, 2:] * c
+        nf = np.cross(b - a, c - a)
+        nf /= np.linalg.norm(nf, axis=1, keepdims=True)
+        d = rng.normal(size=(k, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        side = np.sign(np.sum(d * nf, axis=1))  # leave on the side the direction points to
+        o = p + 1e-4 * side[:, None] * nf
+        rows.append((np.full(k, which[i]), o, nf, d))
+    inst, o, nf, d = (np.concatenate(x) for x in zip(*rows))
+    n = len(o)
+    f32 = lambda x: wp.array(np.ascontiguousarray(x, np.float32), dtype=wp.vec3)  # noqa: E731
+    outs = [wp.zeros(n, dtype=float), wp.zeros(n, dtype=float), wp.zeros(n, dtype=int), wp.zeros(n, dtype=int)]
+    wp.launch(_leave, dim=n, inputs=[acc, wp.array(inst.astype(np.int32), dtype=int), f32(o), f32(nf), f32(d), *outs])
+    t_skip, t_all, skipped, occ = (x.numpy() for x in outs)
+    assert np.array_equal(t_skip, t_all)
+    assert occ.all()
+    names = list(ms)
+    for i, name in enumerate(names):
+        sel = inst == which[i]
+        frac = skipped[sel].mean()
+        if ms[name][1] == CONVEX_NONE:
+            assert frac == 0.0, name
+        elif ms[name][1] == CONVEX_FLAT:
+            assert frac == 1.0, name
+        else:
+            assert 0.4 < frac < 0.6, (name, frac)  # rays leaving on the outer (front) side only

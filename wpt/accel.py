@@ -193,6 +193,62 @@ def collapse(b: Blas, width: int = WIDTH) -> Wide:
                 np.asarray(childs, np.int64).reshape(-1, width), b.tri_order)
 
 
+#: how a mesh lies relative to its own face planes (see :func:`convexity`)
+CONVEX_NONE, CONVEX_OUT, CONVEX_IN, CONVEX_FLAT = 0, 1, -1, 2
+
+
+def convexity(v: np.ndarray, f: np.ndarray) -> int:
+    """Whether every vertex lies on or behind the plane of every (non-degenerate) face:
+
+    - :data:`CONVEX_OUT`: behind, taking the faces' winding normals as "front" (a convex mesh
+      wound outward, closed or not);
+    - :data:`CONVEX_IN`: in front of all of them (wound inward);
+    - :data:`CONVEX_FLAT`: on all of them (a planar mesh);
+    - :data:`CONVEX_NONE`: otherwise.
+
+    Then a ray that leaves face f on its front side (direction . n_f > 0 for CONVEX_OUT, < 0
+    for CONVEX_IN, either for CONVEX_FLAT), from an origin offset off the surface, stays in
+    front of f's plane while the whole mesh lies behind it: it cannot hit the mesh again, and
+    the renderer skips the mesh's instance for that ray (wpt.traverse, ``skip``). Tolerance:
+    1e-9 of the mesh's size, far below the renderer's ray offset.
+    """
+    v = np.asarray(v, np.float64)
+    f = np.asarray(f, np.int64)
+    if len(f) == 0 or len(v) == 0:
+        return CONVEX_NONE
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    n = np.cross(b - a, c - a)
+    ln = np.linalg.norm(n, axis=1)
+    scale = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    good = ln > 1e-12 * max(scale, 1e-30) ** 2
+    if not good.any():
+        return CONVEX_NONE
+    n = n[good] / ln[good, None]
+    off = np.einsum("ij,ij->i", a[good], n)
+    tol = 1e-9 * scale
+    hi, lo = -np.inf, np.inf  # extremes over vertices and faces of (v - p_f) . n_f
+    for k in range(0, len(n), 2048):
+        d = v @ n[k:k + 2048].T - off[k:k + 2048]
+        hi, lo = max(hi, float(d.max())), min(lo, float(d.min()))
+    if hi <= tol and lo >= -tol:
+        return CONVEX_FLAT
+    if hi <= tol:
+        return CONVEX_OUT
+    if lo >= -tol:
+        return CONVEX_IN
+    return CONVEX_NONE
+
+
+def convexity_cached(v: np.ndarray, f: np.ndarray) -> int:
+    """:func:`convexity`, memoized in wpt's disk cache by the bytes of (v, f)."""
+    from wpt import _cache
+
+    v = np.ascontiguousarray(v, np.float64)
+    f = np.ascontiguousarray(f, np.int64)
+    z = _cache.load_or_build("convex", _cache.key("convex", 1, v, f), lambda: {"k": np.array([convexity(v, f)])})
+    return int(z["k"][0])
+
+
 @dataclass
 class SceneAccel:
     """Upload-ready arrays of the two-level BVH (see the module docstring)."""
@@ -214,6 +270,7 @@ class SceneAccel:
     build_seconds: float
     n_blas: int
     inst_mesh: np.ndarray  # (k,) index of the instance's mesh in the list given to build()
+    inst_convex: np.ndarray  # (k,) :func:`convexity` of the instance's mesh
 
     def upload(self, device="cpu"):
         """The :class:`wpt.traverse.Accel` struct with the arrays on ``device``."""
@@ -236,14 +293,14 @@ class SceneAccel:
         a.tris = records(Tri, len(self.tri_a), {"a": self.tri_a, "b": self.tri_b, "c": self.tri_c, "face": self.tri_face})
         a.insts = records(Inst, len(self.inst_node0), {
             "lo": self.inst_lo, "hi": self.inst_hi, "offset": self.inst_offset,
-            "node0": self.inst_node0, "tri0": self.inst_tri0, "face0": self.inst_face0})
+            "node0": self.inst_node0, "tri0": self.inst_tri0, "face0": self.inst_face0, "convex": self.inst_convex})
         a.n_inst = len(self.inst_node0)
         a.tlas_node0 = int(self.tlas_node0)
         self._keep = a  # the arrays must outlive the struct's use
         return a
 
 
-def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None) -> SceneAccel:
+def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None, convex_fn=None) -> SceneAccel:
     """Build the two-level BVH for meshes given as (vertices (V, 3), faces (F, 3)) in world space,
     whose faces are numbered consecutively in the given order (global face index = running sum).
 
@@ -279,6 +336,7 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None) -> Sce
             i = blas_of.index(j)
             blas_keys[j] = (np.asarray(meshes[i][0], float), f)
             offsets[i] = np.zeros(3)
+    conv = [(convex_fn or convexity)(local, f) for local, f in blas_keys]
     node_parts, tri_parts = [], []
     node0, tri0 = [], []
     n_nodes = n_tris = 0
@@ -313,6 +371,7 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None) -> Sce
         inst_offset=np.asarray(offsets, float)[perm], inst_lo=inst_lo[perm], inst_hi=inst_hi[perm],
         tlas_node0=n_nodes,
         build_seconds=time.perf_counter() - t0, n_blas=len(blas_keys), inst_mesh=np.asarray(perm, np.int64),
+        inst_convex=np.asarray([conv[blas_of[i]] for i in perm], np.int32),
     )
 
 
@@ -338,4 +397,4 @@ def build_wide_cached(v: np.ndarray, f: np.ndarray) -> Wide:
 
 def build_cached(meshes):
     """:func:`build` with bottom-level BVHs memoized on disk (:func:`build_wide_cached`)."""
-    return build(meshes, blas_builder=build_wide_cached)
+    return build(meshes, blas_builder=build_wide_cached, convex_fn=convexity_cached)

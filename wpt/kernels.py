@@ -25,7 +25,7 @@ import warp as wp
 
 from wpt import _warp
 from wpt.bsdf import make_bsdf
-from wpt.traverse import Accel, any_hit, closest_hit_slot
+from wpt.traverse import Accel, any_hit_skip, closest_hit_slot, skip_after
 from wpt.shading import INV_PI, cosine_hemisphere_pdf, onb_from_normal, sample_cosine_hemisphere, to_local, to_world
 
 
@@ -54,12 +54,12 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
     tag = _warp.config_tag("path", [n.name for n in ndfs], tuple(kinds), has_area, has_env, own_accel)
 
     @wp.func
-    def trace(acc: Accel, mesh: wp.uint64, o: wp.vec3, d: wp.vec3, tmax: float):
+    def trace(acc: Accel, mesh: wp.uint64, o: wp.vec3, d: wp.vec3, tmax: float, skip: int):
         """(hit, t, face, u, v, instance). With wpt's BVH ``face`` is the triangle's slot (shared
         by the instances of one shape) and the shading arrays are indexed by slot, materials by
         instance; with a wp.Mesh ``face`` is the global face and the instance is 0."""
         if wp.static(own_accel):
-            h, t, j, slot, u, v = closest_hit_slot(acc, o, d, tmax)
+            h, t, j, slot, u, v = closest_hit_slot(acc, o, d, tmax, skip)
             return h, t, slot, u, v, j
         else:
             q = wp.mesh_query_ray(mesh, o, d, tmax)
@@ -77,11 +77,20 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
             return face_mat[face]
 
     @wp.func
-    def occluded(acc: Accel, mesh: wp.uint64, o: wp.vec3, d: wp.vec3, tmax: float):
+    def occluded(acc: Accel, mesh: wp.uint64, o: wp.vec3, d: wp.vec3, tmax: float, skip: int):
         if wp.static(own_accel):
-            return any_hit(acc, o, d, tmax)
+            return any_hit_skip(acc, o, d, tmax, skip)
         else:
             return wp.mesh_query_ray_anyhit(mesh, o, d, tmax)
+
+    @wp.func
+    def skip_for(acc: Accel, inst: int, face_n: wp.vec3, d: wp.vec3):
+        """The instance a ray leaving the surface cannot hit again (wpt.accel.convexity), so
+        that wpt's BVH need not traverse it; -1 with a wp.Mesh."""
+        if wp.static(own_accel):
+            return skip_after(acc, inst, face_n, d)
+        else:
+            return -1
 
     @wp.kernel(enable_backward=False, module="unique")
     def path_kernel(
@@ -152,8 +161,9 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
             prev_pdf = float(0.0)
             prev_delta = int(1)
             prev_n = wp.vec3(0.0, 0.0, 1.0)
+            skip = int(-1)  # an instance the next ray cannot hit (see skip_for)
             for depth in range(max_depth):
-                hit, qt, qface, qu, qv, qinst = trace(acc, mesh, ro, rd, 1.0e30)
+                hit, qt, qface, qu, qv, qinst = trace(acc, mesh, ro, rd, 1.0e30, skip)
                 n_rays += wp.int64(1)
                 if not hit:
                     if wp.static(has_env):
@@ -179,6 +189,7 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
                 fi = face_idx[qface]
                 p = ro + rd * qt
                 ng = face_n[qface]
+                nf = ng  # winding orientation, for skip_for
                 ns = wp.normalize(normals[fi[0]] * qu + normals[fi[1]] * qv + normals[fi[2]] * (1.0 - qu - qv))
                 if wp.dot(ng, rd) > 0.0:
                     ng = -ng
@@ -205,7 +216,7 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
                             wd = to_world(wl, t, b, ns)
                             o = p + ng * wp.where(wp.dot(wd, ng) > 0.0, eps, -eps)
                             n_rays += wp.int64(1)
-                            if not occluded(acc, mesh, o, wd, 1.0e30):
+                            if not occluded(acc, mesh, o, wd, 1.0e30, skip_for(acc, qinst, nf, wd)):
                                 f = eval_f(wo, wl, mats, m, tab)
                                 bp = pdf_f(wo, wl, mats, m, tab)
                                 radiance += wp.cw_mul(beta, wp.cw_mul(f, env)) * (_power(lpdf, bp) / lpdf)
@@ -236,7 +247,7 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
                                 lpdf = (1.0 - p_env) * dist2 / (cos_l * light_area)
                                 o = p + ng * wp.where(wp.dot(wd, ng) > 0.0, eps, -eps)
                                 n_rays += wp.int64(1)
-                                if not occluded(acc, mesh, o, wd, dist * 0.999):
+                                if not occluded(acc, mesh, o, wd, dist * 0.999, skip_for(acc, qinst, nf, wd)):
                                     f = eval_f(wo, wl, mats, m, tab)
                                     bp = pdf_f(wo, wl, mats, m, tab)
                                     radiance += wp.cw_mul(beta, wp.cw_mul(f, light_le[lo])) * (_power(lpdf, bp) / lpdf)
@@ -252,6 +263,7 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
                 prev_n = ns
                 rd = wp.normalize(to_world(wi, t, b, ns))
                 ro = p + ng * wp.where(wp.dot(rd, ng) > 0.0, eps, -eps)
+                skip = skip_for(acc, qinst, nf, rd)
                 if depth + 1 >= rr_depth:
                     qc = wp.min(wp.max(beta[0], wp.max(beta[1], beta[2])), 0.95)
                     if wp.randf(rng) >= qc:

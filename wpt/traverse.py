@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from wpt.accel import STACK
+from wpt.accel import CONVEX_FLAT, CONVEX_IN, CONVEX_OUT, STACK
 
 BIG = 1.0e30
 
@@ -57,6 +57,7 @@ class Inst:
     node0: wp.int32
     tri0: wp.int32
     face0: wp.int32
+    convex: wp.int32  # wpt.accel.convexity of its mesh
 
 
 @wp.struct
@@ -70,15 +71,15 @@ class Accel:
     tlas_node0: int
 
 
-@wp.func
+@wp.func(inline=True)
 def _safe_inv(x: float):
     if wp.abs(x) < 1.0e-20:
         return wp.where(x < 0.0, -1.0e20, 1.0e20)
     return 1.0 / x
 
 
-@wp.func
-def _box4(nd: Node, inv: wp.vec3, oi: wp.vec3, tmax: float):
+@wp.func(inline=True)
+def _box4(nodes: wp.array(dtype=Node), i: int, inv: wp.vec3, oi: wp.vec3, tmax: float):
     """Entry and exit distances (tn, tf) of the ray into a wide node's four child boxes; child k
     is hit where tn[k] <= tf[k]. ``oi`` is origin * inv (precomputed), so each plane costs one
     multiply and one subtract; the ray's direction signs pick the near and far planes (Williams
@@ -86,12 +87,12 @@ def _box4(nd: Node, inv: wp.vec3, oi: wp.vec3, tmax: float):
     px = inv[0] >= 0.0
     py = inv[1] >= 0.0
     pz = inv[2] >= 0.0
-    tnx = wp.where(px, nd.lox, nd.hix) * inv[0] - wp.vec4(oi[0])
-    tfx = wp.where(px, nd.hix, nd.lox) * inv[0] - wp.vec4(oi[0])
-    tny = wp.where(py, nd.loy, nd.hiy) * inv[1] - wp.vec4(oi[1])
-    tfy = wp.where(py, nd.hiy, nd.loy) * inv[1] - wp.vec4(oi[1])
-    tnz = wp.where(pz, nd.loz, nd.hiz) * inv[2] - wp.vec4(oi[2])
-    tfz = wp.where(pz, nd.hiz, nd.loz) * inv[2] - wp.vec4(oi[2])
+    tnx = wp.where(px, nodes[i].lox, nodes[i].hix) * inv[0] - wp.vec4(oi[0])
+    tfx = wp.where(px, nodes[i].hix, nodes[i].lox) * inv[0] - wp.vec4(oi[0])
+    tny = wp.where(py, nodes[i].loy, nodes[i].hiy) * inv[1] - wp.vec4(oi[1])
+    tfy = wp.where(py, nodes[i].hiy, nodes[i].loy) * inv[1] - wp.vec4(oi[1])
+    tnz = wp.where(pz, nodes[i].loz, nodes[i].hiz) * inv[2] - wp.vec4(oi[2])
+    tfz = wp.where(pz, nodes[i].hiz, nodes[i].loz) * inv[2] - wp.vec4(oi[2])
     tn = wp.max(wp.max(tnx, tny), wp.max(tnz, wp.vec4(0.0)))
     tf = wp.min(wp.min(tfx, tfy), tfz)
     # robust: widen the interval (Ize 2013's 2 gamma_3, plus the rounding of the precomputed
@@ -113,7 +114,7 @@ class Ray:
     sz: float
 
 
-@wp.func
+@wp.func(inline=True)
 def make_ray(o: wp.vec3, d: wp.vec3):
     r = Ray()
     r.o = o
@@ -150,7 +151,7 @@ def make_ray(o: wp.vec3, d: wp.vec3):
     return r
 
 
-@wp.func
+@wp.func(inline=True)
 def _diff_product(a: float, b: float, c: float, d: float):
     """a b - c d as Warp's diff_product computes it (Kahan's algorithm with two fmas); each fma
     is one float64 operation on exact float32 products, rounded once to float32."""
@@ -160,7 +161,7 @@ def _diff_product(a: float, b: float, c: float, d: float):
     return diff + err
 
 
-@wp.func
+@wp.func(inline=True)
 def _tri(r: Ray, o: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
     """Watertight ray-triangle test; returns (hit, t, u, v) (t may be negative: caller checks)."""
     A = a - o
@@ -192,7 +193,7 @@ def _tri(r: Ray, o: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
     return True, T * inv_det, U * inv_det, V * inv_det
 
 
-@wp.func
+@wp.func(inline=True)
 def _blas(acc: Accel, r: Ray, inst: int, t_best: float, any_hit: bool):
     """Traverse one instance's BLAS; returns (hit, t, slot, u, v) for hits closer than t_best."""
     ins = acc.insts[inst]
@@ -210,8 +211,8 @@ def _blas(acc: Accel, r: Ray, inst: int, t_best: float, any_hit: bool):
     best_v = float(0.0)
     while True:
         if ref >= 0:
-            nd = acc.nodes[node0 + ref]
-            tn, tf = _box4(nd, r.inv, oi, best_t)
+            ni = node0 + ref
+            tn, tf = _box4(acc.nodes, ni, r.inv, oi, best_t)
             # push the hit children, nearest on top (insertion into the new top entries;
             # any-hit queries skip the ordering)
             base = sp
@@ -224,7 +225,7 @@ def _blas(acc: Accel, r: Ray, inst: int, t_best: float, any_hit: bool):
                             st[j] = st[j - 1]
                             stt[j] = stt[j - 1]
                             j -= 1
-                    st[j] = nd.child[k]
+                    st[j] = acc.nodes[ni].child[k]
                     stt[j] = t
                     sp += 1
             if sp > base:
@@ -259,8 +260,10 @@ def _blas(acc: Accel, r: Ray, inst: int, t_best: float, any_hit: bool):
 
 
 @wp.func
-def _walk(acc: Accel, r: Ray, tmax: float, any_hit: bool):
-    """Top level: traverse the BVH over instance boxes near child first, then each BLAS."""
+def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: int):
+    """Top level: traverse the BVH over instance boxes near child first, then each BLAS
+    (except instance ``skip``)."""
+    r = make_ray(o, d)
     oi = wp.cw_mul(r.o, r.inv)
     node0 = acc.tlas_node0
     st = _stack_i()
@@ -274,8 +277,8 @@ def _walk(acc: Accel, r: Ray, tmax: float, any_hit: bool):
     best_v = float(0.0)
     while True:
         if ref >= 0:
-            nd = acc.nodes[node0 + ref]
-            tn, tf = _box4(nd, r.inv, oi, best_t)
+            ni = node0 + ref
+            tn, tf = _box4(acc.nodes, ni, r.inv, oi, best_t)
             # push the hit children, nearest on top (insertion into the new top entries;
             # any-hit queries skip the ordering)
             base = sp
@@ -288,7 +291,7 @@ def _walk(acc: Accel, r: Ray, tmax: float, any_hit: bool):
                             st[j] = st[j - 1]
                             stt[j] = stt[j - 1]
                             j -= 1
-                    st[j] = nd.child[k]
+                    st[j] = acc.nodes[ni].child[k]
                     stt[j] = t
                     sp += 1
             if sp > base:
@@ -300,6 +303,8 @@ def _walk(acc: Accel, r: Ray, tmax: float, any_hit: bool):
             first = code >> 3
             for k in range(code & 7):
                 j = first + k
+                if j == skip:
+                    continue
                 h, t, s, u, v = _blas(acc, r, j, best_t, any_hit)
                 if h:
                     best_t = t
@@ -325,7 +330,7 @@ def _walk(acc: Accel, r: Ray, tmax: float, any_hit: bool):
 def closest_hit(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float):
     """(hit, t, face, u, v) of the nearest intersection in [0, tmax); ``face`` is the global face
     index (the meshes' faces numbered consecutively in the order given to the build)."""
-    h, t, j, s, u, v = _walk(acc, make_ray(o, d), tmax, False)
+    h, t, j, s, u, v = _walk(acc, o, d, tmax, False, -1)
     face = int(-1)
     if h:
         face = acc.insts[j].face0 + acc.tris[s].face
@@ -333,15 +338,37 @@ def closest_hit(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float):
 
 
 @wp.func
-def closest_hit_slot(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float):
-    """(hit, t, instance, slot, u, v) of the nearest intersection in [0, tmax): the instance
-    (index into ``acc.insts``) and the triangle's slot in ``acc.tris`` (shared by all instances
-    of one mesh shape, so per-slot shading data stays small and cache-resident)."""
-    return _walk(acc, make_ray(o, d), tmax, False)
+def closest_hit_slot(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, skip: int):
+    """(hit, t, instance, slot, u, v) of the nearest intersection in [0, tmax), not looking
+    at instance ``skip`` (-1: none): the instance (index into ``acc.insts``) and the
+    triangle's slot in ``acc.tris`` (shared by all instances of one mesh shape, so per-slot
+    shading data stays small and cache-resident)."""
+    return _walk(acc, o, d, tmax, False, skip)
 
 
 @wp.func
 def any_hit(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float):
     """Whether any triangle is hit in [0, tmax)."""
-    h, t, j, s, u, v = _walk(acc, make_ray(o, d), tmax, True)
+    h, t, j, s, u, v = _walk(acc, o, d, tmax, True, -1)
     return h
+
+
+@wp.func
+def any_hit_skip(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, skip: int):
+    """:func:`any_hit` not looking at instance ``skip`` (-1: none)."""
+    h, t, j, s, u, v = _walk(acc, o, d, tmax, True, skip)
+    return h
+
+
+@wp.func
+def skip_after(acc: Accel, inst: int, face_n: wp.vec3, d: wp.vec3):
+    """The instance a ray leaving a surface of instance ``inst`` (geometric normal ``face_n``
+    of the face it leaves, winding orientation) in direction ``d`` cannot hit again, or -1:
+    see wpt.accel.convexity."""
+    c = acc.insts[inst].convex
+    if c == CONVEX_FLAT:
+        return inst
+    dn = wp.dot(d, face_n)
+    if (c == CONVEX_OUT and dn > 0.0) or (c == CONVEX_IN and dn < 0.0):
+        return inst
+    return -1

@@ -18,7 +18,8 @@ import warp as wp
 
 from wpt import _warp
 from wpt.accel import CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, build, convexity
-from wpt.traverse import Accel, any_hit, any_hit_skip, closest_hit, closest_hit_slot, skip_after
+from wpt.traverse import (PACKET, Accel, _vecp, any_hit, any_hit_skip, closest_hit, closest_hit_packet,
+                          closest_hit_slot, skip_after)
 
 
 @wp.kernel(enable_backward=False)
@@ -249,3 +250,52 @@ def test_skipping_a_convex_instance_changes_no_hit():
             assert frac == 1.0, name
         else:
             assert 0.4 < frac < 0.6, (name, frac)  # rays leaving on the outer (front) side only
+
+
+@wp.kernel(enable_backward=False)
+def _packet(acc: Accel, o: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp.vec3), n: wp.array(dtype=int),
+            t: wp.array(dtype=float), slot: wp.array(dtype=int), t1: wp.array(dtype=float), slot1: wp.array(dtype=int)):
+    g = wp.tid()
+    dx = _vecp()
+    dy = _vecp()
+    dz = _vecp()
+    for k in range(PACKET):
+        v = d[g * PACKET + k]
+        dx[k] = v[0]
+        dy[k] = v[1]
+        dz[k] = v[2]
+    tt, j, s, u, vv = closest_hit_packet(acc, o[g], dx, dy, dz, n[g])
+    for k in range(PACKET):
+        t[g * PACKET + k] = tt[k]
+        slot[g * PACKET + k] = wp.where(tt[k] >= 0.0, s[k], -1)
+        h, t2, j2, s2, u2, v2 = closest_hit_slot(acc, o[g], d[g * PACKET + k], 1.0e30, -1)
+        t1[g * PACKET + k] = wp.where(h and k < n[g], t2, -1.0)
+        slot1[g * PACKET + k] = wp.where(h and k < n[g], s2, -1)
+
+
+def test_packet_answers_like_single_rays():
+    """Packets of rays from one origin: narrow cones (the camera rays of a pixel: the packet
+    walks the BVH once), wide random bundles (mixed signs: each ray alone), some with fewer
+    than PACKET live lanes. Every lane gives the single ray's hit (face and t) -- exact ties
+    aside, which random rays do not produce."""
+    _warp.init()
+    rng = np.random.default_rng(11)
+    meshes = _scene(rng)
+    acc = build(meshes).upload("cpu")
+    g = 3000
+    o = rng.uniform(-6, 6, (g, 3))
+    axis = rng.normal(size=(g, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    spread = np.where(np.arange(g) % 3 == 0, 1.0, 1e-3)[:, None, None]  # a third are wide
+    d = axis[:, None, :] + spread * rng.normal(size=(g, PACKET, 3))
+    d /= np.linalg.norm(d, axis=2, keepdims=True)
+    n = np.where(np.arange(g) % 5 == 0, rng.integers(1, PACKET + 1, g), PACKET)
+    outs = [wp.zeros(g * PACKET, dtype=float), wp.zeros(g * PACKET, dtype=int), wp.zeros(g * PACKET, dtype=float),
+            wp.zeros(g * PACKET, dtype=int)]
+    wp.launch(_packet, dim=g, inputs=[acc, wp.array(o.astype(np.float32), dtype=wp.vec3),
+                                      wp.array(d.reshape(-1, 3).astype(np.float32), dtype=wp.vec3),
+                                      wp.array(n.astype(np.int32), dtype=int), *outs])
+    t, slot, t1, slot1 = (x.numpy() for x in outs)
+    assert np.mean(t1 >= 0) > 0.2  # the rays do hit things
+    assert np.array_equal(slot, slot1)
+    assert np.array_equal(t, t1)

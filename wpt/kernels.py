@@ -25,8 +25,11 @@ import warp as wp
 
 from wpt import _warp
 from wpt.bsdf import make_bsdf
-from wpt.traverse import Accel, any_hit_skip, closest_hit_slot, skip_after
+from wpt.traverse import (PACKET, Accel, _vecp, _vecpi, any_hit_skip, closest_hit_packet, closest_hit_slot,
+                          skip_after)
 from wpt.shading import INV_PI, cosine_hemisphere_pdf, onb_from_normal, sample_cosine_hemisphere, to_local, to_world
+
+_vecpu = wp.types.vector(length=PACKET, dtype=wp.uint32)  # the random states of a packet's samples
 
 
 @wp.func
@@ -43,15 +46,18 @@ def _power(a: float, b: float):
     return r * r / (1.0 + r * r)
 
 
-def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool = True):
+def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool = True, packets: bool = True):
     """Build the path-tracing kernel for one scene configuration (see the module docstring).
 
     ``own_accel`` casts rays with wpt's two-level BVH (:mod:`wpt.traverse`, faster on the CPU);
-    otherwise with ``wp.mesh_query_ray`` on a ``wp.Mesh`` (Warp's GPU BVH on CUDA).
+    otherwise with ``wp.mesh_query_ray`` on a ``wp.Mesh`` (Warp's GPU BVH on CUDA). With
+    ``packets`` (and ``own_accel``) the camera rays of a pixel's pass are traced as one packet
+    (:func:`wpt.traverse.closest_hit_packet`); the hits are the single rays' either way.
     """
     eval_f, pdf_f, sample_f, _ = make_bsdf(ndfs, kinds)
     both = bool(has_area and has_env)
-    tag = _warp.config_tag("path", [n.name for n in ndfs], tuple(kinds), has_area, has_env, own_accel)
+    packets = bool(packets and own_accel)
+    tag = _warp.config_tag("path", [n.name for n in ndfs], tuple(kinds), has_area, has_env, own_accel, packets)
 
     @wp.func
     def trace(acc: Accel, mesh: wp.uint64, o: wp.vec3, d: wp.vec3, tmax: float, skip: int):
@@ -75,6 +81,15 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
             return m
         else:
             return face_mat[face]
+
+    @wp.func
+    def camera_hits(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, n: int):
+        """The primary hits of a pixel's pass (wpt's BVH), or nothing (a wp.Mesh traces them
+        one by one in the path loop)."""
+        if wp.static(packets):
+            return closest_hit_packet(acc, o, dx, dy, dz, n)
+        else:
+            return _vecp(), _vecpi(), _vecpi(), _vecp(), _vecp()
 
     @wp.func
     def occluded(acc: Accel, mesh: wp.uint64, o: wp.vec3, d: wp.vec3, tmax: float, skip: int):
@@ -147,134 +162,159 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
         sum_l2 = wp.vec3(0.0)
         n_bad = int(0)
         n_rays = wp.int64(0)
-        for s in range(s_begin, s_end):
-            key = wp.int64(pix) * wp.int64(spp_stride) + wp.int64(s)
-            off = int(key & wp.int64(0x7FFFFFFF)) ^ int(key >> wp.int64(31))
-            rng = wp.rand_init(seed, off)
-            # camera ray through a uniform point of the pixel (box filter)
-            sx = (2.0 * (float(px) + wp.randf(rng)) / float(width) - 1.0) * tan_half_x
-            sy = (1.0 - 2.0 * (float(py) + wp.randf(rng)) / float(height)) * tan_half_x * aspect
-            ro = cam_origin
-            rd = wp.normalize(cam_fwd + sx * cam_right + sy * cam_up)
-            beta = wp.vec3(1.0)
-            radiance = wp.vec3(0.0)
-            prev_pdf = float(0.0)
-            prev_delta = int(1)
-            prev_n = wp.vec3(0.0, 0.0, 1.0)
-            skip = int(-1)  # an instance the next ray cannot hit (see skip_for)
-            for depth in range(max_depth):
-                hit, qt, qface, qu, qv, qinst = trace(acc, mesh, ro, rd, 1.0e30, skip)
-                n_rays += wp.int64(1)
-                if not hit:
-                    if wp.static(has_env):
-                        w = 1.0
-                        if prev_delta == 0:
-                            lp = p_env * wp.max(wp.dot(prev_n, rd), 0.0) * INV_PI
-                            w = _power(prev_pdf, lp)
-                        radiance += wp.cw_mul(beta, env) * w
-                    break
-                m = material_of(acc, face_mat, qface, qinst)
-                if m < 0:
-                    if wp.static(has_area):
-                        k = -1 - m
-                        cos_l = -wp.dot(light_n[k], rd)
-                        if cos_l > 0.0:
+        for g in range(s_begin, s_end, PACKET):
+            n_g = wp.min(PACKET, s_end - g)
+            # the camera rays of up to PACKET samples, through uniform points of the pixel (box
+            # filter), traced together (wpt's BVH: closest_hit_packet); each sample's random
+            # stream continues from its saved state
+            cdx = _vecp()
+            cdy = _vecp()
+            cdz = _vecp()
+            rngs = _vecpu()
+            for k in range(wp.static(PACKET)):
+                if k < n_g:
+                    key = wp.int64(pix) * wp.int64(spp_stride) + wp.int64(g + k)
+                    off = int(key & wp.int64(0x7FFFFFFF)) ^ int(key >> wp.int64(31))
+                    rng = wp.rand_init(seed, off)
+                    sx = (2.0 * (float(px) + wp.randf(rng)) / float(width) - 1.0) * tan_half_x
+                    sy = (1.0 - 2.0 * (float(py) + wp.randf(rng)) / float(height)) * tan_half_x * aspect
+                    cd = wp.normalize(cam_fwd + sx * cam_right + sy * cam_up)
+                    cdx[k] = cd[0]
+                    cdy[k] = cd[1]
+                    cdz[k] = cd[2]
+                    rngs[k] = rng
+            pt, pj, ps, pu, pv = camera_hits(acc, cam_origin, cdx, cdy, cdz, n_g)
+            for k in range(n_g):
+                rng = rngs[k]
+                ro = cam_origin
+                rd = wp.vec3(cdx[k], cdy[k], cdz[k])
+                beta = wp.vec3(1.0)
+                radiance = wp.vec3(0.0)
+                prev_pdf = float(0.0)
+                prev_delta = int(1)
+                prev_n = wp.vec3(0.0, 0.0, 1.0)
+                skip = int(-1)  # an instance the next ray cannot hit (see skip_for)
+                for depth in range(max_depth):
+                    if depth == 0 and wp.static(packets):
+                        hit = pt[k] >= 0.0
+                        qt = pt[k]
+                        qface = ps[k]
+                        qu = pu[k]
+                        qv = pv[k]
+                        qinst = pj[k]
+                    else:
+                        hit, qt, qface, qu, qv, qinst = trace(acc, mesh, ro, rd, 1.0e30, skip)
+                    n_rays += wp.int64(1)
+                    if not hit:
+                        if wp.static(has_env):
                             w = 1.0
                             if prev_delta == 0:
-                                lp = (1.0 - p_env) * qt * qt / (cos_l * light_area)
+                                lp = p_env * wp.max(wp.dot(prev_n, rd), 0.0) * INV_PI
                                 w = _power(prev_pdf, lp)
-                            radiance += wp.cw_mul(beta, light_le[k]) * w
-                    break
-                # surface hit: geometry and shading frame
-                fi = face_idx[qface]
-                p = ro + rd * qt
-                ng = face_n[qface]
-                nf = ng  # winding orientation, for skip_for
-                ns = wp.normalize(normals[fi[0]] * qu + normals[fi[1]] * qv + normals[fi[2]] * (1.0 - qu - qv))
-                if wp.dot(ng, rd) > 0.0:
-                    ng = -ng
-                    ns = -ns
-                if wp.dot(ns, rd) >= 0.0:
-                    ns = ng
-                if depth + 1 >= max_depth:
-                    break
-                t, b = onb_from_normal(ns)
-                wo = to_local(-rd, t, b, ns)
-                eps = 1.0e-4 * (1.0 + wp.max(wp.abs(p[0]), wp.max(wp.abs(p[1]), wp.abs(p[2]))))
-                # next-event estimation
-                if mat_delta[m] == 0:
-                    ul = wp.randf(rng)
-                    u1 = wp.randf(rng)
-                    u2 = wp.randf(rng)
-                    use_env = False
-                    if wp.static(has_env):
-                        use_env = ul < p_env
-                    if use_env:
-                        wl = sample_cosine_hemisphere(u1, u2, wo)
-                        lpdf = p_env * cosine_hemisphere_pdf(wl)
-                        if lpdf > 0.0:
-                            wd = to_world(wl, t, b, ns)
-                            o = p + ng * wp.where(wp.dot(wd, ng) > 0.0, eps, -eps)
-                            n_rays += wp.int64(1)
-                            if not occluded(acc, mesh, o, wd, 1.0e30, skip_for(acc, qinst, nf, wd)):
-                                f = eval_f(wo, wl, mats, m, tab)
-                                bp = pdf_f(wo, wl, mats, m, tab)
-                                radiance += wp.cw_mul(beta, wp.cw_mul(f, env)) * (_power(lpdf, bp) / lpdf)
-                    else:
+                            radiance += wp.cw_mul(beta, env) * w
+                        break
+                    m = material_of(acc, face_mat, qface, qinst)
+                    if m < 0:
                         if wp.static(has_area):
-                            # pick an emitting triangle by area, then a uniform point on it
-                            uu = ul
-                            if wp.static(both):
-                                uu = (ul - p_env) / (1.0 - p_env)
-                            uu = wp.min(uu, 0.99999994) * light_cdf[n_light]
-                            lo = int(0)
-                            hi = n_light
-                            while hi - lo > 1:
-                                mid = (lo + hi) // 2
-                                if light_cdf[mid] <= uu:
-                                    lo = mid
-                                else:
-                                    hi = mid
-                            su = wp.sqrt(u1)
-                            pl = light_p0[lo] + light_e1[lo] * (1.0 - su) + light_e2[lo] * (u2 * su)
-                            d = pl - p
-                            dist2 = wp.dot(d, d)
-                            dist = wp.sqrt(dist2)
-                            wd = d / dist
-                            cos_l = -wp.dot(light_n[lo], wd)
-                            wl = to_local(wd, t, b, ns)
-                            if cos_l > 0.0 and wl[2] > 0.0:
-                                lpdf = (1.0 - p_env) * dist2 / (cos_l * light_area)
+                            k = -1 - m
+                            cos_l = -wp.dot(light_n[k], rd)
+                            if cos_l > 0.0:
+                                w = 1.0
+                                if prev_delta == 0:
+                                    lp = (1.0 - p_env) * qt * qt / (cos_l * light_area)
+                                    w = _power(prev_pdf, lp)
+                                radiance += wp.cw_mul(beta, light_le[k]) * w
+                        break
+                    # surface hit: geometry and shading frame
+                    fi = face_idx[qface]
+                    p = ro + rd * qt
+                    ng = face_n[qface]
+                    nf = ng  # winding orientation, for skip_for
+                    ns = wp.normalize(normals[fi[0]] * qu + normals[fi[1]] * qv + normals[fi[2]] * (1.0 - qu - qv))
+                    if wp.dot(ng, rd) > 0.0:
+                        ng = -ng
+                        ns = -ns
+                    if wp.dot(ns, rd) >= 0.0:
+                        ns = ng
+                    if depth + 1 >= max_depth:
+                        break
+                    t, b = onb_from_normal(ns)
+                    wo = to_local(-rd, t, b, ns)
+                    eps = 1.0e-4 * (1.0 + wp.max(wp.abs(p[0]), wp.max(wp.abs(p[1]), wp.abs(p[2]))))
+                    # next-event estimation
+                    if mat_delta[m] == 0:
+                        ul = wp.randf(rng)
+                        u1 = wp.randf(rng)
+                        u2 = wp.randf(rng)
+                        use_env = False
+                        if wp.static(has_env):
+                            use_env = ul < p_env
+                        if use_env:
+                            wl = sample_cosine_hemisphere(u1, u2, wo)
+                            lpdf = p_env * cosine_hemisphere_pdf(wl)
+                            if lpdf > 0.0:
+                                wd = to_world(wl, t, b, ns)
                                 o = p + ng * wp.where(wp.dot(wd, ng) > 0.0, eps, -eps)
                                 n_rays += wp.int64(1)
-                                if not occluded(acc, mesh, o, wd, dist * 0.999, skip_for(acc, qinst, nf, wd)):
+                                if not occluded(acc, mesh, o, wd, 1.0e30, skip_for(acc, qinst, nf, wd)):
                                     f = eval_f(wo, wl, mats, m, tab)
                                     bp = pdf_f(wo, wl, mats, m, tab)
-                                    radiance += wp.cw_mul(beta, wp.cw_mul(f, light_le[lo])) * (_power(lpdf, bp) / lpdf)
-                # BSDF sampling
-                u0 = wp.randf(rng)
-                u1b = wp.randf(rng)
-                wi, weight, pdf, delta = sample_f(wo, u0, u1b, mats, m, tab)
-                if pdf <= 0.0 and delta == 0:
-                    break
-                beta = wp.cw_mul(beta, weight)
-                prev_pdf = pdf
-                prev_delta = delta
-                prev_n = ns
-                rd = wp.normalize(to_world(wi, t, b, ns))
-                ro = p + ng * wp.where(wp.dot(rd, ng) > 0.0, eps, -eps)
-                skip = skip_for(acc, qinst, nf, rd)
-                if depth + 1 >= rr_depth:
-                    qc = wp.min(wp.max(beta[0], wp.max(beta[1], beta[2])), 0.95)
-                    if wp.randf(rng) >= qc:
+                                    radiance += wp.cw_mul(beta, wp.cw_mul(f, env)) * (_power(lpdf, bp) / lpdf)
+                        else:
+                            if wp.static(has_area):
+                                # pick an emitting triangle by area, then a uniform point on it
+                                uu = ul
+                                if wp.static(both):
+                                    uu = (ul - p_env) / (1.0 - p_env)
+                                uu = wp.min(uu, 0.99999994) * light_cdf[n_light]
+                                lo = int(0)
+                                hi = n_light
+                                while hi - lo > 1:
+                                    mid = (lo + hi) // 2
+                                    if light_cdf[mid] <= uu:
+                                        lo = mid
+                                    else:
+                                        hi = mid
+                                su = wp.sqrt(u1)
+                                pl = light_p0[lo] + light_e1[lo] * (1.0 - su) + light_e2[lo] * (u2 * su)
+                                d = pl - p
+                                dist2 = wp.dot(d, d)
+                                dist = wp.sqrt(dist2)
+                                wd = d / dist
+                                cos_l = -wp.dot(light_n[lo], wd)
+                                wl = to_local(wd, t, b, ns)
+                                if cos_l > 0.0 and wl[2] > 0.0:
+                                    lpdf = (1.0 - p_env) * dist2 / (cos_l * light_area)
+                                    o = p + ng * wp.where(wp.dot(wd, ng) > 0.0, eps, -eps)
+                                    n_rays += wp.int64(1)
+                                    if not occluded(acc, mesh, o, wd, dist * 0.999, skip_for(acc, qinst, nf, wd)):
+                                        f = eval_f(wo, wl, mats, m, tab)
+                                        bp = pdf_f(wo, wl, mats, m, tab)
+                                        radiance += wp.cw_mul(beta, wp.cw_mul(f, light_le[lo])) * (_power(lpdf, bp) / lpdf)
+                    # BSDF sampling
+                    u0 = wp.randf(rng)
+                    u1b = wp.randf(rng)
+                    wi, weight, pdf, delta = sample_f(wo, u0, u1b, mats, m, tab)
+                    if pdf <= 0.0 and delta == 0:
                         break
-                    beta = beta / qc
-            ok = wp.isfinite(radiance[0]) and wp.isfinite(radiance[1]) and wp.isfinite(radiance[2])
-            if ok:
-                sum_l += radiance
-                sum_l2 += wp.cw_mul(radiance, radiance)
-            else:
-                n_bad += 1
+                    beta = wp.cw_mul(beta, weight)
+                    prev_pdf = pdf
+                    prev_delta = delta
+                    prev_n = ns
+                    rd = wp.normalize(to_world(wi, t, b, ns))
+                    ro = p + ng * wp.where(wp.dot(rd, ng) > 0.0, eps, -eps)
+                    skip = skip_for(acc, qinst, nf, rd)
+                    if depth + 1 >= rr_depth:
+                        qc = wp.min(wp.max(beta[0], wp.max(beta[1], beta[2])), 0.95)
+                        if wp.randf(rng) >= qc:
+                            break
+                        beta = beta / qc
+                ok = wp.isfinite(radiance[0]) and wp.isfinite(radiance[1]) and wp.isfinite(radiance[2])
+                if ok:
+                    sum_l += radiance
+                    sum_l2 += wp.cw_mul(radiance, radiance)
+                else:
+                    n_bad += 1
         accum[pix] = accum[pix] + sum_l
         accum2[pix] = accum2[pix] + sum_l2
         bad[pix] = bad[pix] + n_bad

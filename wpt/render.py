@@ -36,7 +36,7 @@ ACCELS = ("auto", "wpt", "warp")
 #: Ray casting per device for accel="auto": wpt's two-level BVH (wpt.accel / wpt.traverse) or
 #: Warp's wp.Mesh BVH. On this project's 2-core CPU reference machine the renderer measured
 #: Warp's slightly faster overall (wpt's wins on bounce and shadow rays, loses on camera rays).
-DEFAULT_ACCEL = {"cpu": "warp", "cuda": "warp"}
+DEFAULT_ACCEL = {"cpu": "wpt", "cuda": "warp"}
 PASS_SPP = 8
 CHUNK_PIXELS = 4096
 _KIND_IDS = {"conductor": KIND_CONDUCTOR, "plastic": KIND_PLASTIC, "diffuse": KIND_DIFFUSE}
@@ -79,15 +79,20 @@ def scene_config(scene: SceneSpec):
     return ndfs, kinds, has_area, has_env
 
 
+#: trace the camera rays of a pixel's pass as one packet (wpt's BVH; see wpt.kernels)
+CAMERA_PACKETS = True
+
+
 def get_kernel(config, own_accel: bool = True):
     """The path-tracing kernel for a scene configuration (built once per process)."""
     from wpt.kernels import make_path_kernel
 
-    key = (config, own_accel)
+    key = (config, own_accel, CAMERA_PACKETS)
     with _kernel_lock:
         if key not in _kernel_cache:
             ndfs, kinds, has_area, has_env = config
-            _kernel_cache[key] = make_path_kernel([bundle(n) for n in ndfs], kinds, has_area, has_env, own_accel)
+            _kernel_cache[key] = make_path_kernel([bundle(n) for n in ndfs], kinds, has_area, has_env, own_accel,
+                                                  CAMERA_PACKETS)
         return _kernel_cache[key]
 
 

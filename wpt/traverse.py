@@ -162,6 +162,20 @@ def _diff_product(a: float, b: float, c: float, d: float):
 
 
 @wp.func(inline=True)
+def _lane_hit(U: float, V: float, W: float, T: float, det: float):
+    """The decision of :func:`_tri` from its edge functions, scaled distance and determinant:
+    (hit, t, u, v)."""
+    if (U < 0.0 or V < 0.0 or W < 0.0) and (U > 0.0 or V > 0.0 or W > 0.0):
+        return False, 0.0, 0.0, 0.0
+    if det == 0.0:
+        return False, 0.0, 0.0, 0.0
+    if (T < 0.0 and det > 0.0) or (T > 0.0 and det < 0.0):
+        return False, 0.0, 0.0, 0.0
+    inv_det = 1.0 / det
+    return True, T * inv_det, U * inv_det, V * inv_det
+
+
+@wp.func(inline=True)
 def _tri(r: Ray, o: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
     """Watertight ray-triangle test; returns (hit, t, u, v) (t may be negative: caller checks)."""
     A = a - o
@@ -181,16 +195,8 @@ def _tri(r: Ray, o: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
         U = float(wp.float64(Cx) * wp.float64(By) - wp.float64(Cy) * wp.float64(Bx))
         V = float(wp.float64(Ax) * wp.float64(Cy) - wp.float64(Ay) * wp.float64(Cx))
         W = float(wp.float64(Bx) * wp.float64(Ay) - wp.float64(By) * wp.float64(Ax))
-    if (U < 0.0 or V < 0.0 or W < 0.0) and (U > 0.0 or V > 0.0 or W > 0.0):
-        return False, 0.0, 0.0, 0.0
-    det = U + V + W
-    if det == 0.0:
-        return False, 0.0, 0.0, 0.0
     T = U * (r.sz * A[r.kz]) + V * (r.sz * B[r.kz]) + W * (r.sz * C[r.kz])
-    if (T < 0.0 and det > 0.0) or (T > 0.0 and det < 0.0):
-        return False, 0.0, 0.0, 0.0
-    inv_det = 1.0 / det
-    return True, T * inv_det, U * inv_det, V * inv_det
+    return _lane_hit(U, V, W, T, U + V + W)
 
 
 @wp.func(inline=True)
@@ -372,3 +378,213 @@ def skip_after(acc: Accel, inst: int, face_n: wp.vec3, d: wp.vec3):
     if (c == CONVEX_OUT and dn > 0.0) or (c == CONVEX_IN and dn < 0.0):
         return inst
     return -1
+
+
+# -- packets of camera rays: PACKET rays from one origin, traversed together --------------------
+
+#: rays per packet (the renderer traces the camera rays of one pixel's pass as one packet)
+PACKET = 8
+_vecp = wp.types.vector(length=PACKET, dtype=wp.float32)
+_vecpd = wp.types.vector(length=PACKET, dtype=wp.float64)
+_vecpi = wp.types.vector(length=PACKET, dtype=wp.int32)
+
+
+@wp.func(inline=True)
+def _box4_interval(nodes: wp.array(dtype=Node), i: int, o: wp.vec3, pos: wp.vec3i, imin: wp.vec3, imax: wp.vec3,
+                   tmax: float):
+    """:func:`_box4` for a packet whose reciprocal directions lie in [imin, imax] per axis,
+    all of one sign per axis (``pos``): (tn, tf) bound every ray's entry and exit distances,
+    so a child no ray of the packet can enter has tn > tf (Wald et al. 2007's interval test,
+    in Ize 2013's robust form: slab distances (plane - o) * inv, exit widened by 2 gamma_3)."""
+    px = pos[0] != 0
+    py = pos[1] != 0
+    pz = pos[2] != 0
+    nx = wp.where(px, nodes[i].lox, nodes[i].hix) - wp.vec4(o[0])
+    fx = wp.where(px, nodes[i].hix, nodes[i].lox) - wp.vec4(o[0])
+    ny = wp.where(py, nodes[i].loy, nodes[i].hiy) - wp.vec4(o[1])
+    fy = wp.where(py, nodes[i].hiy, nodes[i].loy) - wp.vec4(o[1])
+    nz = wp.where(pz, nodes[i].loz, nodes[i].hiz) - wp.vec4(o[2])
+    fz = wp.where(pz, nodes[i].hiz, nodes[i].loz) - wp.vec4(o[2])
+    # a plane's distance is linear in the reciprocal direction: its extremes over the packet
+    # are at the interval's ends
+    tn = wp.max(wp.max(wp.min(nx * imin[0], nx * imax[0]), wp.min(ny * imin[1], ny * imax[1])),
+                wp.max(wp.min(nz * imin[2], nz * imax[2]), wp.vec4(0.0)))
+    tf = wp.min(wp.min(wp.max(fx * imin[0], fx * imax[0]), wp.max(fy * imin[1], fy * imax[1])),
+                wp.max(fz * imin[2], fz * imax[2]))
+    tf = wp.min(tf * 1.0000004 + tn * 1.0e-6, wp.vec4(tmax))
+    return tn, tf
+
+
+@wp.func(inline=True)
+def _dp8(a: _vecp, b: _vecp, c: _vecp, d: _vecp):
+    """:func:`_diff_product` on every lane (the same float32/float64 operations per lane)."""
+    cd = wp.cw_mul(c, d)
+    cdd = _vecpd(cd)
+    diff = _vecp(wp.cw_mul(_vecpd(a), _vecpd(b)) - cdd)
+    err = _vecp(cdd - wp.cw_mul(_vecpd(c), _vecpd(d)))
+    return diff + err
+
+
+@wp.func
+def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, n: int):
+    """Nearest hits of n <= PACKET rays sharing origin ``o``: per lane (t, instance, slot, u, v)
+    as :func:`closest_hit_slot` gives them (t = -1 for a miss; lanes >= n are ignored).
+
+    When the rays' direction signs and watertight-test axes agree (the camera rays through one
+    pixel, except where a pixel straddles an axis), the packet walks the BVH once with a box
+    test that bounds all its rays (:func:`_box4_interval`) and tests each triangle against
+    all lanes at once with the single-ray test's own operations per lane; a lane's answer is
+    the single ray's (exact ties between two triangles at one distance may resolve to the other
+    one). Otherwise each ray is traced alone."""
+    # lanes past n repeat lane 0, so that they do not widen the packet's bounds
+    for k in range(wp.static(PACKET)):
+        if k >= n:
+            dx[k] = dx[0]
+            dy[k] = dy[0]
+            dz[k] = dz[0]
+    r0 = make_ray(o, wp.vec3(dx[0], dy[0], dz[0]))
+    imin = r0.inv
+    imax = r0.inv
+    sx8 = _vecp()
+    sy8 = _vecp()
+    sz8 = _vecp()
+    coherent = bool(True)
+    for k in range(wp.static(PACKET)):
+        rk = make_ray(o, wp.vec3(dx[k], dy[k], dz[k]))
+        imin = wp.min(imin, rk.inv)
+        imax = wp.max(imax, rk.inv)
+        sx8[k] = rk.sx
+        sy8[k] = rk.sy
+        sz8[k] = rk.sz
+        if rk.kx != r0.kx or rk.ky != r0.ky or rk.kz != r0.kz:
+            coherent = False
+    pos = wp.vec3i(wp.where(r0.inv[0] >= 0.0, 1, 0), wp.where(r0.inv[1] >= 0.0, 1, 0), wp.where(r0.inv[2] >= 0.0, 1, 0))
+    for a in range(3):
+        if (imin[a] < 0.0) != (imax[a] < 0.0):
+            coherent = False
+    best = _vecp()
+    for k in range(wp.static(PACKET)):
+        best[k] = wp.where(k < n, BIG, -1.0)
+    b_inst = _vecpi(-1)
+    b_slot = _vecpi(-1)
+    b_u = _vecp()
+    b_v = _vecp()
+    if not coherent:
+        for k in range(wp.static(PACKET)):
+            if k < n:
+                h, t, j, s, u, v = _walk(acc, o, wp.vec3(dx[k], dy[k], dz[k]), BIG, False, -1)
+                if h:
+                    best[k] = t
+                    b_inst[k] = j
+                    b_slot[k] = s
+                    b_u[k] = u
+                    b_v[k] = v
+    else:
+        kx = r0.kx
+        ky = r0.ky
+        kz = r0.kz
+        st = _stack_i()
+        stt = _stack_f()
+        sp = int(0)
+        ref = int(0)
+        level_sp = int(-1)  # stack depth below the current instance's entries
+        inst = int(-1)  # the instance being walked; -1: the top level
+        node0 = acc.tlas_node0
+        ol = o
+        worst = float(BIG)  # the farthest current hit over the lanes
+        while True:
+            if ref >= 0:
+                ni = node0 + ref
+                tn, tf = _box4_interval(acc.nodes, ni, ol, pos, imin, imax, worst)
+                base = sp
+                for c in range(4):
+                    if tn[c] <= tf[c]:
+                        t = tn[c]
+                        j = sp
+                        while j > base and stt[j - 1] < t:
+                            st[j] = st[j - 1]
+                            stt[j] = stt[j - 1]
+                            j -= 1
+                        st[j] = acc.nodes[ni].child[c]
+                        stt[j] = t
+                        sp += 1
+                if sp > base:
+                    sp -= 1
+                    ref = st[sp]
+                    continue
+            else:
+                code = -1 - ref
+                if inst < 0:
+                    # a top-level leaf: its instances go on the stack, marked -2 in the
+                    # distance's place, and are entered when popped
+                    first = code >> 3
+                    for q in range(code & 7):
+                        st[sp] = first + q
+                        stt[sp] = -2.0
+                        sp += 1
+                else:
+                    first = acc.insts[inst].tri0 + (code >> 3)
+                    for q in range(code & 7):
+                        s = first + q
+                        tr = acc.tris[s]
+                        A = tr.a - ol
+                        B = tr.b - ol
+                        C = tr.c - ol
+                        Ax = _vecp(A[kx]) - sx8 * A[kz]
+                        Ay = _vecp(A[ky]) - sy8 * A[kz]
+                        Bx = _vecp(B[kx]) - sx8 * B[kz]
+                        By = _vecp(B[ky]) - sy8 * B[kz]
+                        Cx = _vecp(C[kx]) - sx8 * C[kz]
+                        Cy = _vecp(C[ky]) - sy8 * C[kz]
+                        U = _dp8(Cx, By, Cy, Bx)
+                        V = _dp8(Ax, Cy, Ay, Cx)
+                        W = _dp8(Bx, Ay, By, Ax)
+                        T = wp.cw_mul(U, sz8 * A[kz]) + wp.cw_mul(V, sz8 * B[kz]) + wp.cw_mul(W, sz8 * C[kz])
+                        for k in range(wp.static(PACKET)):
+                            Uk = U[k]
+                            Vk = V[k]
+                            Wk = W[k]
+                            if Uk == 0.0 or Vk == 0.0 or Wk == 0.0:
+                                # exactly on an edge in float32: decide in float64, as Warp does
+                                Uk = float(wp.float64(Cx[k]) * wp.float64(By[k]) - wp.float64(Cy[k]) * wp.float64(Bx[k]))
+                                Vk = float(wp.float64(Ax[k]) * wp.float64(Cy[k]) - wp.float64(Ay[k]) * wp.float64(Cx[k]))
+                                Wk = float(wp.float64(Bx[k]) * wp.float64(Ay[k]) - wp.float64(By[k]) * wp.float64(Ax[k]))
+                                Tk = Uk * (sz8[k] * A[kz]) + Vk * (sz8[k] * B[kz]) + Wk * (sz8[k] * C[kz])
+                            else:
+                                Tk = T[k]
+                            h, t, u, v = _lane_hit(Uk, Vk, Wk, Tk, Uk + Vk + Wk)
+                            if h and t >= 0.0 and t < best[k]:
+                                best[k] = t
+                                b_inst[k] = inst
+                                b_slot[k] = s
+                                b_u[k] = u
+                                b_v[k] = v
+                    worst = float(-1.0)
+                    for k in range(wp.static(PACKET)):
+                        worst = wp.max(worst, best[k])
+            # pop: leave an instance when its entries are used up; enter marked instances
+            found = bool(False)
+            while sp > 0:
+                if inst >= 0 and sp == level_sp:
+                    inst = -1
+                    node0 = acc.tlas_node0
+                    ol = o
+                sp -= 1
+                if stt[sp] == -2.0:
+                    inst = st[sp]
+                    node0 = acc.insts[inst].node0
+                    ol = o - acc.insts[inst].offset
+                    level_sp = sp
+                    ref = 0
+                    found = True
+                    break
+                if stt[sp] <= worst:
+                    ref = st[sp]
+                    found = True
+                    break
+            if not found:
+                break
+    t_out = _vecp()
+    for k in range(wp.static(PACKET)):
+        t_out[k] = wp.where(b_slot[k] >= 0, best[k], -1.0)
+    return t_out, b_inst, b_slot, b_u, b_v

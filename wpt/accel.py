@@ -1,14 +1,15 @@
 """wpt's own ray-casting acceleration structure: a two-level BVH built on the host in numpy.
 
-Bottom level: one BVH per distinct mesh shape, built binary (full-sweep SAH, leaves of at most
-:data:`LEAF_SIZE` triangles) and collapsed to :data:`WIDTH`-wide nodes (each node takes the
-children of its largest-area inner child until it holds four; Wald et al. 2008, "Getting rid of
-packets", and Embree's BVH4). A wide node stores its children's boxes in structure-of-arrays
-layout (x-min of all four children, then y-min, ...), so one traversal step loads one 112-byte
-record and tests four boxes with 4-wide vector arithmetic. Triangles are stored in leaf order as
-their three vertices (no index indirection). Meshes that are translated copies of one another (the ladder's
-spheres) share one bottom-level BVH: the top level is a short list of instances (translation +
-world box) that the traversal walks in order of entry distance.
+Bottom level: one BVH per distinct mesh shape, built binary (binned SAH over whole tree levels
+at once, :mod:`wpt.bvh_build`; leaves of at most :data:`LEAF_SIZE` triangles) and collapsed to
+:data:`WIDTH`-wide nodes (each node takes the children of its largest-area inner child until it
+holds four; Wald et al. 2008, "Getting rid of packets", and Embree's BVH4). A wide node stores
+its children's boxes in structure-of-arrays layout (x-min of all four children, then y-min, ...),
+so one traversal step loads one 112-byte record and tests four boxes with 4-wide vector
+arithmetic. Triangles are stored in leaf order as their three vertices (no index indirection).
+Meshes that are translated copies of one another (the ladder's spheres) share one bottom-level
+BVH: the top level is a BVH over the instances (translation + world box). Each mesh's
+:func:`convexity` lets rays that leave it skip it.
 
 The Warp functions that traverse it live in :mod:`wpt.traverse`; :func:`build` returns a
 :class:`SceneAccel` holding numpy arrays ready to upload with :meth:`SceneAccel.upload`.
@@ -47,9 +48,12 @@ def build_wide(v: np.ndarray, f: np.ndarray) -> "Wide":
 
 
 def build_blas(v: np.ndarray, f: np.ndarray) -> Blas:
-    """Sweep-SAH binary BVH over triangles (v: (V, 3), f: (F, 3))."""
-    tri = v[f]  # (F, 3, 3)
-    return build_bvh(tri.min(axis=1), tri.max(axis=1), LEAF_SIZE)
+    """Binary binned-SAH BVH over triangles (v: (V, 3), f: (F, 3)), built level by level in
+    numpy (:func:`wpt.bvh_build.build_bvh_binned`; :func:`build_bvh` is the slower full sweep)."""
+    from wpt.bvh_build import build_bvh_binned
+
+    tri = np.asarray(v, np.float64)[np.asarray(f, np.int64).reshape(-1, 3)].reshape(-1, 3, 3)  # (F, 3, 3)
+    return build_bvh_binned(tri.min(axis=1), tri.max(axis=1), LEAF_SIZE)
 
 
 def build_bvh(tlo: np.ndarray, thi: np.ndarray, leaf_size: int) -> Blas:
@@ -195,25 +199,56 @@ def collapse(b: Blas, width: int = WIDTH) -> Wide:
 
 #: how a mesh lies relative to its own face planes (see :func:`convexity`)
 CONVEX_NONE, CONVEX_OUT, CONVEX_IN, CONVEX_FLAT = 0, 1, -1, 2
+#: open meshes with more (vertices x faces) are not checked (and so never skipped): their
+#: check compares every vertex with every face plane (about a second at 2e8 here)
+CONVEX_CHECK_MAX = 2e8
+
+
+def _closed_edge_convexity(v: np.ndarray, f: np.ndarray, n: np.ndarray, off: np.ndarray, tol: float):
+    """For a closed, consistently wound mesh (every edge in exactly two faces, once in each
+    direction): the extremes over its edges of (w - p_f) . n_f, w the far vertex of the face
+    across the edge; None if the mesh is not closed and consistent."""
+    e = np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2)  # directed edges, 3 per face
+    face = np.repeat(np.arange(len(f)), 3)
+    far = np.roll(f, -2, axis=1).reshape(-1)  # the vertex opposite each edge in its own face
+    key = np.minimum(e[:, 0], e[:, 1]) * (int(e.max()) + 1) + np.maximum(e[:, 0], e[:, 1])
+    order = np.argsort(key, kind="stable")
+    k = key[order]
+    if len(k) % 2 or not np.all(k[0::2] == k[1::2]) or (len(k) > 2 and np.any(k[2::2] == k[1:-1:2])):
+        return None  # an edge in one face, or in more than two
+    a, b = order[0::2], order[1::2]
+    if np.any(e[a, 0] != e[b, 1]) or np.any(e[a, 1] != e[b, 0]):
+        return None  # neighbours wound the shared edge the same way
+    d = np.concatenate([np.einsum("ij,ij->i", v[far[b]], n[face[a]]) - off[face[a]],
+                        np.einsum("ij,ij->i", v[far[a]], n[face[b]]) - off[face[b]]])
+    return float(d.max()), float(d.min())
 
 
 def convexity(v: np.ndarray, f: np.ndarray) -> int:
-    """Whether every vertex lies on or behind the plane of every (non-degenerate) face:
+    """Whether every vertex lies on or behind the plane of every face:
 
     - :data:`CONVEX_OUT`: behind, taking the faces' winding normals as "front" (a convex mesh
       wound outward, closed or not);
     - :data:`CONVEX_IN`: in front of all of them (wound inward);
     - :data:`CONVEX_FLAT`: on all of them (a planar mesh);
-    - :data:`CONVEX_NONE`: otherwise.
+    - :data:`CONVEX_NONE`: otherwise, or not established.
 
     Then a ray that leaves face f on its front side (direction . n_f > 0 for CONVEX_OUT, < 0
     for CONVEX_IN, either for CONVEX_FLAT), from an origin offset off the surface, stays in
     front of f's plane while the whole mesh lies behind it: it cannot hit the mesh again, and
-    the renderer skips the mesh's instance for that ray (wpt.traverse, ``skip``). Tolerance:
-    1e-9 of the mesh's size, far below the renderer's ray offset.
+    the renderer skips the mesh's instance for that ray (wpt.traverse, ``skip``).
+
+    A closed, consistently wound mesh is checked edge by edge (the far vertex of each
+    neighbouring face behind the face's plane): a closed polyhedral surface that is convex at
+    every edge is the boundary of a convex body -- its vertices' angle defects are all positive
+    and sum to 2 pi chi <= 4 pi, so its Gauss map covers the sphere once -- and 64 faces are
+    also checked against every vertex. Other meshes compare every vertex with every face
+    plane, up to :data:`CONVEX_CHECK_MAX` pairs (beyond that: CONVEX_NONE). Tolerance: 1e-9 of
+    the mesh's size, far below the renderer's ray offset. Faces of zero area are ignored (the
+    watertight test never hits them).
     """
     v = np.asarray(v, np.float64)
-    f = np.asarray(f, np.int64)
+    f = np.asarray(f, np.int64).reshape(-1, 3)
     if len(f) == 0 or len(v) == 0:
         return CONVEX_NONE
     a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
@@ -223,13 +258,37 @@ def convexity(v: np.ndarray, f: np.ndarray) -> int:
     good = ln > 1e-12 * max(scale, 1e-30) ** 2
     if not good.any():
         return CONVEX_NONE
-    n = n[good] / ln[good, None]
-    off = np.einsum("ij,ij->i", a[good], n)
+    n = np.where(good[:, None], n / np.maximum(ln, 1e-300)[:, None], 0.0)
+    off = np.einsum("ij,ij->i", a, n)
     tol = 1e-9 * scale
-    hi, lo = -np.inf, np.inf  # extremes over vertices and faces of (v - p_f) . n_f
-    for k in range(0, len(n), 2048):
-        d = v @ n[k:k + 2048].T - off[k:k + 2048]
-        hi, lo = max(hi, float(d.max())), min(lo, float(d.min()))
+    used = np.unique(f)
+    vu = v[used]
+
+    def planes_vs_vertices(idx):
+        """(max, min) over the faces idx and all vertices of (v - p_f) . n_f."""
+        hi, lo = -np.inf, np.inf
+        step = max(1, (1 << 22) // len(vu))  # faces per block: 4M products at a time
+        for k in range(0, len(idx), step):
+            sel = idx[k:k + step]
+            prod = vu @ n[sel].T
+            hi = max(hi, float(np.max(prod.max(axis=0) - off[sel])))
+            lo = min(lo, float(np.min(prod.min(axis=0) - off[sel])))
+            if hi > tol and lo < -tol:
+                break
+        return hi, lo
+
+    good_idx = np.flatnonzero(good)
+    closed = _closed_edge_convexity(v, f[good], n[good], off[good], tol) if good.all() else None
+    if closed is not None:
+        hi, lo = closed
+        if hi <= tol or lo >= -tol:  # convex at every edge: spot-check globally
+            rng = np.random.default_rng(0)
+            h2, l2 = planes_vs_vertices(rng.choice(good_idx, min(64, len(good_idx)), replace=False))
+            hi, lo = max(hi, h2), min(lo, l2)
+    elif len(vu) * len(good_idx) <= CONVEX_CHECK_MAX:
+        hi, lo = planes_vs_vertices(good_idx)
+    else:
+        return CONVEX_NONE
     if hi <= tol and lo >= -tol:
         return CONVEX_FLAT
     if hi <= tol:
@@ -245,7 +304,7 @@ def convexity_cached(v: np.ndarray, f: np.ndarray) -> int:
 
     v = np.ascontiguousarray(v, np.float64)
     f = np.ascontiguousarray(f, np.int64)
-    z = _cache.load_or_build("convex", _cache.key("convex", 1, v, f), lambda: {"k": np.array([convexity(v, f)])})
+    z = _cache.load_or_build("convex", _cache.key("convex", 2, v, f), lambda: {"k": np.array([convexity(v, f)])})
     return int(z["k"][0])
 
 
@@ -354,28 +413,30 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None, convex
     inst_lo = np.asarray([np.asarray(v, float).min(axis=0) for v, _ in meshes]).reshape(-1, 3)
     inst_hi = np.asarray([np.asarray(v, float).max(axis=0) for v, _ in meshes]).reshape(-1, 3)
     # top level: a BVH over the instance boxes, instances stored in its leaf order
-    tlas = collapse(build_bvh(inst_lo, inst_hi, 1))
+    from wpt.bvh_build import build_bvh_binned
+
+    tlas = collapse(build_bvh_binned(inst_lo, inst_hi, 1))
     perm = tlas.tri_order
     node_parts.append(tlas)
     cat = lambda xs: np.concatenate(xs) if xs else np.zeros((0, 3))  # noqa: E731
     # tri_face holds the face index within the BLAS's mesh; the instance adds its face0
     return SceneAccel(
         node_lo=np.concatenate([b.lo for b in node_parts]), node_hi=np.concatenate([b.hi for b in node_parts]),
-        node_child=np.concatenate([b.child for b in node_parts]).astype(np.int32),
+        node_child=np.concatenate([b.child for b in node_parts]).astype(np.int32).reshape(-1, WIDTH),
         tri_a=cat([t[:, 0] for t, _ in tri_parts]), tri_b=cat([t[:, 1] for t, _ in tri_parts]),
         tri_c=cat([t[:, 2] for t, _ in tri_parts]),
-        tri_face=np.concatenate([o for _, o in tri_parts]).astype(np.int32),
+        tri_face=np.concatenate([o for _, o in tri_parts] + [np.zeros(0, np.int64)]).astype(np.int32),
         inst_node0=np.asarray([node0[blas_of[i]] for i in perm], np.int32),
         inst_tri0=np.asarray([tri0[blas_of[i]] for i in perm], np.int32),
         inst_face0=np.asarray(face0, np.int32)[perm],
-        inst_offset=np.asarray(offsets, float)[perm], inst_lo=inst_lo[perm], inst_hi=inst_hi[perm],
+        inst_offset=np.asarray(offsets, float).reshape(-1, 3)[perm], inst_lo=inst_lo[perm], inst_hi=inst_hi[perm],
         tlas_node0=n_nodes,
         build_seconds=time.perf_counter() - t0, n_blas=len(blas_keys), inst_mesh=np.asarray(perm, np.int64),
         inst_convex=np.asarray([conv[blas_of[i]] for i in perm], np.int32),
     )
 
 
-BUILDER_VERSION = 3
+BUILDER_VERSION = 4
 
 
 def build_wide_cached(v: np.ndarray, f: np.ndarray) -> Wide:

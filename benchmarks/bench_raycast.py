@@ -3,7 +3,8 @@
 Builds the 9 icospheres (subdivision 5) + ground quad of the default ladder, generates three
 seeded float32 ray batches (coherent camera rays of the default camera with jittered samples,
 cosine-distributed bounce rays from sphere surfaces, shadow rays from sphere surfaces to the
-area light), casts each with wpt.traverse (closest_hit / any_hit) and with Warp's
+area light), casts each with wpt.traverse (closest_hit / any_hit; the camera rays also as packets of 8 rays
+through one pixel, closest_hit_packet, the way the renderer traces them) and with Warp's
 mesh_query_ray(_anyhit) on 1 and 2 threads, and prints the median rays/s of several rounds and
 the agreement of the two (hit/miss, face, |dt|).
 
@@ -25,7 +26,7 @@ from wpt import _warp
 from wpt import scene as S
 from wpt.accel import build_cached
 from wpt.geometry import camera_rays
-from wpt.traverse import Accel, any_hit, closest_hit
+from wpt.traverse import PACKET, Accel, _vecp, any_hit, closest_hit, closest_hit_packet
 
 
 @wp.kernel(enable_backward=False)
@@ -35,6 +36,28 @@ def wpt_closest(acc: Accel, o: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp.vec
     h, t, f, u, v = closest_hit(acc, o[i], d[i], 1.0e30)
     face[i] = wp.where(h, f, -1)
     tt[i] = t
+
+
+@wp.kernel(enable_backward=False)
+def wpt_packet(acc: Accel, o: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp.vec3), off: int,
+               face: wp.array(dtype=int), tt: wp.array(dtype=float)):
+    """Packets of PACKET consecutive rays (one pixel's samples; all from o[0], the camera)."""
+    g = wp.tid() + off // PACKET
+    dx = _vecp()
+    dy = _vecp()
+    dz = _vecp()
+    for k in range(PACKET):
+        v = d[g * PACKET + k]
+        dx[k] = v[0]
+        dy[k] = v[1]
+        dz[k] = v[2]
+    t, j, s, u, vv = closest_hit_packet(acc, o[0], dx, dy, dz, PACKET)
+    for k in range(PACKET):
+        i = g * PACKET + k
+        jj = wp.max(j[k], 0)
+        ss = wp.max(s[k], 0)
+        face[i] = wp.where(t[k] >= 0.0, acc.insts[jj].face0 + acc.tris[ss].face, -1)
+        tt[i] = wp.where(t[k] >= 0.0, t[k], 1.0e30)
 
 
 @wp.kernel(enable_backward=False)
@@ -76,6 +99,10 @@ def batches(scene, meshes, n, rng):
     cam = d.reshape(-1, 3)
     cam = cam[np.linspace(0, len(cam) - 1, min(n, len(cam))).astype(np.int64)]  # spread over the image
     cam_o = np.broadcast_to(o, cam.shape)
+    # the same as packets: PACKET samples of each of n / PACKET pixels spread over the image
+    pix = d.reshape(-1, 16, 3)
+    pick = np.linspace(0, len(pix) - 1, max(1, min(n, len(cam)) // PACKET)).astype(np.int64)
+    cam8 = pix[pick][:, :PACKET].reshape(-1, 3)
     # surface points on the spheres, offset along the face normal
     fi = rng.integers(0, sphere_faces, n)
     a, b, c = V[F[fi, 0]], V[F[fi, 1]], V[F[fi, 2]]
@@ -102,18 +129,22 @@ def batches(scene, meshes, n, rng):
     f32 = lambda x: np.ascontiguousarray(x, np.float32)  # noqa: E731
     return {
         "camera": (f32(cam_o), f32(cam), None),
+        "camera8": (f32(np.broadcast_to(o, cam8.shape)), f32(cam8), None),
         "bounce": (f32(p), f32(bounce), None),
         "shadow": (f32(p[keep]), f32(sd[keep]), f32(0.9999 * dist[keep])),
     }, V, F
 
 
-def cast(kernel, target, o, d, tm, threads, outs):
-    n = len(o)
+def cast(kernel, target, o, d, tm, threads, outs, dim):
+    """Launch ``dim`` threads over the rays (``dim`` < len(o): a thread casts a packet), split
+    over ``threads`` Python threads; seconds."""
+    n = dim
+    per = len(o) // dim
     O, D = wp.array(o, dtype=wp.vec3), wp.array(d, dtype=wp.vec3)
     args = [O, D] + ([wp.array(tm, dtype=float)] if tm is not None else [])
 
     def part(off, cnt):
-        wp.launch(kernel, dim=cnt, inputs=[target, *args, off, *outs])
+        wp.launch(kernel, dim=cnt, inputs=[target, *args, off * per, *outs])
 
     t0 = time.perf_counter()
     if threads == 1:
@@ -157,14 +188,15 @@ def main():
                 for eng in ("wpt", "warp"):
                     if tm is None:
                         outs = [wp.zeros(n, dtype=int), wp.zeros(n, dtype=float)]
-                        k = wpt_closest if eng == "wpt" else warp_closest
+                        k = (wpt_packet if name == "camera8" else wpt_closest) if eng == "wpt" else warp_closest
                     else:
                         outs = [wp.zeros(n, dtype=int)]
                         k = wpt_any if eng == "wpt" else warp_any
                     target = acc if eng == "wpt" else mesh.id
                     warm = [wp.zeros(1024, dtype=x.dtype) for x in outs]  # warm-up (compiles once)
-                    cast(k, target, o[:1024], d[:1024], None if tm is None else tm[:1024], 1, warm)
-                    times[(eng, th)].append(cast(k, target, o, d, tm, th, outs))
+                    cast(k, target, o[:1024], d[:1024], None if tm is None else tm[:1024], 1, warm,
+                         1024 // PACKET if k is wpt_packet else 1024)
+                    times[(eng, th)].append(cast(k, target, o, d, tm, th, outs, n // PACKET if k is wpt_packet else n))
                     res[eng] = [x.numpy() for x in outs]
         med = {key: n / np.median(v) / 1e6 for key, v in times.items()}
         if tm is None:

@@ -44,8 +44,8 @@ def fake_render(monkeypatch):
     """Install a fake ``wpt.render`` module; returns the list of scenes it was asked to render."""
     calls = []
 
-    def render(scene, *, threads=None, device="cpu", progress=False):
-        calls.append(dict(scene=scene, threads=threads, device=device, progress=progress))
+    def render(scene, *, threads=None, device="cpu", progress=False, accel="auto"):
+        calls.append(dict(scene=scene, threads=threads, device=device, progress=progress, accel=accel))
         h, w = scene.camera.height, scene.camera.width
         img = np.zeros((h, w, 3), np.float32)
         img[..., 0] = np.linspace(0, 2, w, dtype=np.float32)[None, :]
@@ -248,6 +248,7 @@ def test_render_writes_exr_png_and_metadata(tmp_path, capsys, fake_render):
     assert files_in(out_dir) == [exr.name, png.name]  # no temp or probe files left
     (call,) = fake_render
     assert call["threads"] == 2 and call["device"] == "cpu" and call["progress"] is False
+    assert call["accel"] == "auto"
     assert (call["scene"].camera.width, call["scene"].camera.height) == (96, 64)
     img, meta = image_io.read_exr(exr)
     assert img.shape == (64, 96, 3) and np.all(img[..., 1] == 5) and np.all(img[..., 2] == 4)
@@ -442,3 +443,12 @@ def test_readme_documents_every_flag():
         for flag in action.option_strings:
             if flag.startswith("--") and flag != "--help":
                 assert f"| `{flag}" in section, flag
+
+
+def test_accel_is_passed_and_checked(tmp_path, capsys, fake_render):
+    rc, out, err = run(["render", *TINY_ARGS, "--accel", "warp", "--out", str(tmp_path)], capsys)
+    assert rc == 0, err
+    assert fake_render[-1]["accel"] == "warp"
+    rc, out, err = run(["render", *TINY_ARGS, "--accel", "embree", "--out", str(tmp_path / "x")], capsys)
+    assert rc == 2 and "embree" in err and "wpt" in err
+    assert not (tmp_path / "x").exists()

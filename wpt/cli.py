@@ -94,6 +94,10 @@ def build_parser() -> argparse.ArgumentParser:
          shown_default=f"all cores ({os.cpu_count() or 1} here)", help="CPU render threads.")
     _add(r, "--device", choices=("cpu", "cuda"), default="cpu",
          help="Warp device; cuda only when Warp finds a CUDA device.")
+    _add(r, "--accel", choices=("auto", "wpt", "warp"), default="auto",
+         shown_default="auto: wpt on cpu, warp on cuda",
+         help="Ray caster: wpt's own BVH (instancing, camera-ray packets, convex-mesh skipping) or "
+              "Warp's wp.Mesh; the image is the same in expectation, only the speed differs.")
     _add(r, "--resolution", metavar="WxH", default=None,
          shown_default="128 px per rung x 256 px per row, or the scene camera's",
          help="Override the image size (same camera and horizontal field of view), e.g. 96x64 for "
@@ -375,7 +379,7 @@ def cmd_render(args, argv: Sequence[str]) -> int:
 
         for scene, stem in plan:
             t0 = time.perf_counter()
-            res = render(scene, threads=info["threads"], device=args.device, progress=progress)
+            res = render(scene, threads=info["threads"], device=args.device, progress=progress, accel=args.accel)
             image = res.image
             if image.shape != (scene.camera.height, scene.camera.width, 3):
                 raise WptError(f"renderer returned an image of shape {image.shape}, expected "

@@ -34,8 +34,9 @@ from wpt.spec import SceneSpec
 
 ACCELS = ("auto", "wpt", "warp")
 #: Ray casting per device for accel="auto": wpt's two-level BVH (wpt.accel / wpt.traverse) or
-#: Warp's wp.Mesh BVH. On this project's 2-core CPU reference machine the renderer measured
-#: Warp's slightly faster overall (wpt's wins on bounce and shadow rays, loses on camera rays).
+#: Warp's wp.Mesh BVH. On the CPU wpt's renders the default ladder about 2x faster (camera-ray
+#: packets, skipping the convex mesh a ray leaves, instancing; benchmarks/bench_ladder.py); on
+#: CUDA Warp's GPU BVH is kept (wpt's traversal is not tuned for GPUs).
 DEFAULT_ACCEL = {"cpu": "wpt", "cuda": "warp"}
 PASS_SPP = 8
 CHUNK_PIXELS = 4096
@@ -319,10 +320,11 @@ class ProgressBar:
         self.stream.flush()
 
 
-def render(scene: SceneSpec, *, threads: int | None = None, device: str = "cpu", progress: bool = False) -> RenderResult:
+def render(scene: SceneSpec, *, threads: int | None = None, device: str = "cpu", progress: bool = False,
+           accel: str = "auto") -> RenderResult:
     """Render ``scene.spp`` samples per pixel with ``scene.seed``; see :class:`Renderer`."""
     if scene.spp <= 0:
         raise WptError(f"spp must be positive, got {scene.spp}")
-    r = Renderer(scene, threads=threads, device=device)
+    r = Renderer(scene, threads=threads, device=device, accel=accel)
     r.add_samples(0, scene.spp, progress=ProgressBar(scene.name) if progress else None)
     return RenderResult(r.image(), r.render_seconds, r.compile_seconds, scene.spp, r.bad_samples(), r.variance(), r.ray_count())

@@ -100,8 +100,8 @@ def raycast_ceiling(n=1 << 19):
                    indices=wp.array(F.reshape(-1).astype(np.int32), dtype=int))
     o, d, _ = data["bounce"]
     outs = [wp.zeros(len(o), dtype=int), wp.zeros(len(o), dtype=float)]
-    br.cast(br.warp_closest, mesh.id, o[:1024], d[:1024], None, 1, [x[:1024] for x in outs])
-    ts = [br.cast(br.warp_closest, mesh.id, o, d, None, 2, outs) for _ in range(3)]
+    br.cast(br.warp_closest, mesh.id, o[:1024], d[:1024], None, 1, [x[:1024] for x in outs], 1024)
+    ts = [br.cast(br.warp_closest, mesh.id, o, d, None, 2, outs, len(o)) for _ in range(3)]
     return len(o) / float(np.median(ts))
 
 

@@ -26,7 +26,7 @@ from wpt import _warp
 from wpt import scene as S
 from wpt.accel import build_cached
 from wpt.geometry import camera_rays
-from wpt.traverse import PACKET, Accel, _vecp, any_hit, closest_hit, closest_hit_packet
+from wpt.traverse import NOT_TRACED, PACKET, Accel, _vecp, any_hit, closest_hit, closest_hit_packet
 
 
 @wp.kernel(enable_backward=False)
@@ -54,10 +54,15 @@ def wpt_packet(acc: Accel, o: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp.vec3
     t, j, s, u, vv = closest_hit_packet(acc, o[0], dx, dy, dz, PACKET)
     for k in range(PACKET):
         i = g * PACKET + k
-        jj = wp.max(j[k], 0)
-        ss = wp.max(s[k], 0)
-        face[i] = wp.where(t[k] >= 0.0, acc.insts[jj].face0 + acc.tris[ss].face, -1)
-        tt[i] = wp.where(t[k] >= 0.0, t[k], 1.0e30)
+        if t[k] == NOT_TRACED:  # an incoherent packet: each ray alone, as the renderer does
+            h, t1, f1, u1, v1 = closest_hit(acc, o[0], d[i], 1.0e30)
+            face[i] = wp.where(h, f1, -1)
+            tt[i] = t1
+        else:
+            jj = wp.max(j[k], 0)
+            ss = wp.max(s[k], 0)
+            face[i] = wp.where(t[k] >= 0.0, acc.insts[jj].face0 + acc.tris[ss].face, -1)
+            tt[i] = wp.where(t[k] >= 0.0, t[k], 1.0e30)
 
 
 @wp.kernel(enable_backward=False)

@@ -18,7 +18,7 @@ import warp as wp
 
 from wpt import _warp
 from wpt.accel import CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, build, convexity
-from wpt.traverse import (PACKET, Accel, _vecp, any_hit, any_hit_skip, closest_hit, closest_hit_packet,
+from wpt.traverse import (NOT_TRACED, PACKET, Accel, _vecp, any_hit, any_hit_skip, closest_hit, closest_hit_packet,
                           closest_hit_slot, skip_after)
 
 
@@ -254,8 +254,10 @@ def test_skipping_a_convex_instance_changes_no_hit():
 
 @wp.kernel(enable_backward=False)
 def _packet(acc: Accel, o: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp.vec3), n: wp.array(dtype=int),
-            t: wp.array(dtype=float), slot: wp.array(dtype=int), t1: wp.array(dtype=float), slot1: wp.array(dtype=int)):
+            t: wp.array(dtype=float), slot: wp.array(dtype=int), t1: wp.array(dtype=float), slot1: wp.array(dtype=int),
+            traced: wp.array(dtype=int)):
     g = wp.tid()
+    traced[g] = 1
     dx = _vecp()
     dy = _vecp()
     dz = _vecp()
@@ -266,8 +268,15 @@ def _packet(acc: Accel, o: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp.vec3), 
         dz[k] = v[2]
     tt, j, s, u, vv = closest_hit_packet(acc, o[g], dx, dy, dz, n[g])
     for k in range(PACKET):
-        t[g * PACKET + k] = tt[k]
-        slot[g * PACKET + k] = wp.where(tt[k] >= 0.0, s[k], -1)
+        tk = tt[k]
+        sk = s[k]
+        if tk == NOT_TRACED and k < n[g]:  # incoherent: the caller traces each ray alone
+            traced[g] = 0
+            h, t3, j3, s3, u3, v3 = closest_hit_slot(acc, o[g], d[g * PACKET + k], 1.0e30, -1)
+            tk = wp.where(h, t3, -1.0)
+            sk = s3
+        t[g * PACKET + k] = wp.where(k < n[g], tk, -1.0)
+        slot[g * PACKET + k] = wp.where(tk >= 0.0 and k < n[g], sk, -1)
         h, t2, j2, s2, u2, v2 = closest_hit_slot(acc, o[g], d[g * PACKET + k], 1.0e30, -1)
         t1[g * PACKET + k] = wp.where(h and k < n[g], t2, -1.0)
         slot1[g * PACKET + k] = wp.where(h and k < n[g], s2, -1)
@@ -277,7 +286,8 @@ def test_packet_answers_like_single_rays():
     """Packets of rays from one origin: narrow cones (the camera rays of a pixel: the packet
     walks the BVH once), wide random bundles (mixed signs: each ray alone), some with fewer
     than PACKET live lanes. Every lane gives the single ray's hit (face and t) -- exact ties
-    aside, which random rays do not produce."""
+    aside, which random rays do not produce; the narrow cones are traced as packets, the wide
+    ones handed back (NOT_TRACED)."""
     _warp.init()
     rng = np.random.default_rng(11)
     meshes = _scene(rng)
@@ -291,11 +301,13 @@ def test_packet_answers_like_single_rays():
     d /= np.linalg.norm(d, axis=2, keepdims=True)
     n = np.where(np.arange(g) % 5 == 0, rng.integers(1, PACKET + 1, g), PACKET)
     outs = [wp.zeros(g * PACKET, dtype=float), wp.zeros(g * PACKET, dtype=int), wp.zeros(g * PACKET, dtype=float),
-            wp.zeros(g * PACKET, dtype=int)]
+            wp.zeros(g * PACKET, dtype=int), wp.zeros(g, dtype=int)]
     wp.launch(_packet, dim=g, inputs=[acc, wp.array(o.astype(np.float32), dtype=wp.vec3),
                                       wp.array(d.reshape(-1, 3).astype(np.float32), dtype=wp.vec3),
                                       wp.array(n.astype(np.int32), dtype=int), *outs])
-    t, slot, t1, slot1 = (x.numpy() for x in outs)
+    t, slot, t1, slot1, traced = (x.numpy() for x in outs)
     assert np.mean(t1 >= 0) > 0.2  # the rays do hit things
+    wide = np.arange(g) % 3 == 0
+    assert traced[~wide].mean() > 0.95 and traced[wide & (n > 1)].mean() < 0.05
     assert np.array_equal(slot, slot1)
     assert np.array_equal(t, t1)

@@ -25,7 +25,7 @@ import warp as wp
 
 from wpt import _warp
 from wpt.bsdf import make_bsdf
-from wpt.traverse import (PACKET, Accel, _vecp, _vecpi, any_hit_skip, closest_hit_packet, closest_hit_slot,
+from wpt.traverse import (NOT_TRACED, PACKET, Accel, _vecp, _vecpi, any_hit_skip, closest_hit_packet, closest_hit_slot,
                           skip_after)
 from wpt.shading import INV_PI, cosine_hemisphere_pdf, onb_from_normal, sample_cosine_hemisphere, to_local, to_world
 
@@ -195,7 +195,7 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
                 prev_n = wp.vec3(0.0, 0.0, 1.0)
                 skip = int(-1)  # an instance the next ray cannot hit (see skip_for)
                 for depth in range(max_depth):
-                    if depth == 0 and wp.static(packets):
+                    if depth == 0 and wp.static(packets) and pt[k] != NOT_TRACED:
                         hit = pt[k] >= 0.0
                         qt = pt[k]
                         qface = ps[k]
@@ -249,17 +249,22 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
                         use_env = False
                         if wp.static(has_env):
                             use_env = ul < p_env
+                        # the light sample: direction (local wl, world wd), its pdf, the shadow
+                        # ray's reach and the radiance it would bring; one shadow ray below
+                        ok = False
+                        wl = wp.vec3(0.0)
+                        wd = wp.vec3(0.0)
+                        lpdf = float(0.0)
+                        reach = float(0.0)
+                        le = wp.vec3(0.0)
                         if use_env:
                             wl = sample_cosine_hemisphere(u1, u2, wo)
                             lpdf = p_env * cosine_hemisphere_pdf(wl)
                             if lpdf > 0.0:
                                 wd = to_world(wl, t, b, ns)
-                                o = p + ng * wp.where(wp.dot(wd, ng) > 0.0, eps, -eps)
-                                n_rays += wp.int64(1)
-                                if not occluded(acc, mesh, o, wd, 1.0e30, skip_for(acc, qinst, nf, wd)):
-                                    f = eval_f(wo, wl, mats, m, tab)
-                                    bp = pdf_f(wo, wl, mats, m, tab)
-                                    radiance += wp.cw_mul(beta, wp.cw_mul(f, env)) * (_power(lpdf, bp) / lpdf)
+                                reach = 1.0e30
+                                le = env
+                                ok = True
                         else:
                             if wp.static(has_area):
                                 # pick an emitting triangle by area, then a uniform point on it
@@ -285,12 +290,16 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
                                 wl = to_local(wd, t, b, ns)
                                 if cos_l > 0.0 and wl[2] > 0.0:
                                     lpdf = (1.0 - p_env) * dist2 / (cos_l * light_area)
-                                    o = p + ng * wp.where(wp.dot(wd, ng) > 0.0, eps, -eps)
-                                    n_rays += wp.int64(1)
-                                    if not occluded(acc, mesh, o, wd, dist * 0.999, skip_for(acc, qinst, nf, wd)):
-                                        f = eval_f(wo, wl, mats, m, tab)
-                                        bp = pdf_f(wo, wl, mats, m, tab)
-                                        radiance += wp.cw_mul(beta, wp.cw_mul(f, light_le[lo])) * (_power(lpdf, bp) / lpdf)
+                                    reach = dist * 0.999
+                                    le = light_le[lo]
+                                    ok = True
+                        if ok:
+                            o = p + ng * wp.where(wp.dot(wd, ng) > 0.0, eps, -eps)
+                            n_rays += wp.int64(1)
+                            if not occluded(acc, mesh, o, wd, reach, skip_for(acc, qinst, nf, wd)):
+                                f = eval_f(wo, wl, mats, m, tab)
+                                bp = pdf_f(wo, wl, mats, m, tab)
+                                radiance += wp.cw_mul(beta, wp.cw_mul(f, le)) * (_power(lpdf, bp) / lpdf)
                     # BSDF sampling
                     u0 = wp.randf(rng)
                     u1b = wp.randf(rng)

@@ -333,10 +333,23 @@ def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: 
 
 
 @wp.func
+def _walk_closest(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, skip: int):
+    """:func:`_walk` for closest hits, compiled once (however many call sites a kernel has)."""
+    return _walk(acc, o, d, tmax, False, skip)
+
+
+@wp.func(inline=False)
+def _walk_any(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, skip: int):
+    """:func:`_walk` for any hit, compiled once."""
+    h, t, j, s, u, v = _walk(acc, o, d, tmax, True, skip)
+    return h
+
+
+@wp.func
 def closest_hit(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float):
     """(hit, t, face, u, v) of the nearest intersection in [0, tmax); ``face`` is the global face
     index (the meshes' faces numbered consecutively in the order given to the build)."""
-    h, t, j, s, u, v = _walk(acc, o, d, tmax, False, -1)
+    h, t, j, s, u, v = _walk_closest(acc, o, d, tmax, -1)
     face = int(-1)
     if h:
         face = acc.insts[j].face0 + acc.tris[s].face
@@ -349,21 +362,19 @@ def closest_hit_slot(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, skip: int)
     at instance ``skip`` (-1: none): the instance (index into ``acc.insts``) and the
     triangle's slot in ``acc.tris`` (shared by all instances of one mesh shape, so per-slot
     shading data stays small and cache-resident)."""
-    return _walk(acc, o, d, tmax, False, skip)
+    return _walk_closest(acc, o, d, tmax, skip)
 
 
 @wp.func
 def any_hit(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float):
     """Whether any triangle is hit in [0, tmax)."""
-    h, t, j, s, u, v = _walk(acc, o, d, tmax, True, -1)
-    return h
+    return _walk_any(acc, o, d, tmax, -1)
 
 
 @wp.func
 def any_hit_skip(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, skip: int):
     """:func:`any_hit` not looking at instance ``skip`` (-1: none)."""
-    h, t, j, s, u, v = _walk(acc, o, d, tmax, True, skip)
-    return h
+    return _walk_any(acc, o, d, tmax, skip)
 
 
 @wp.func
@@ -384,6 +395,8 @@ def skip_after(acc: Accel, inst: int, face_n: wp.vec3, d: wp.vec3):
 
 #: rays per packet (the renderer traces the camera rays of one pixel's pass as one packet)
 PACKET = 8
+#: closest_hit_packet's t for lanes it did not trace (an incoherent packet)
+NOT_TRACED = -2.0
 _vecp = wp.types.vector(length=PACKET, dtype=wp.float32)
 _vecpd = wp.types.vector(length=PACKET, dtype=wp.float64)
 _vecpi = wp.types.vector(length=PACKET, dtype=wp.int32)
@@ -425,17 +438,19 @@ def _dp8(a: _vecp, b: _vecp, c: _vecp, d: _vecp):
     return diff + err
 
 
-@wp.func
+@wp.func(inline=False)
 def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, n: int):
     """Nearest hits of n <= PACKET rays sharing origin ``o``: per lane (t, instance, slot, u, v)
-    as :func:`closest_hit_slot` gives them (t = -1 for a miss; lanes >= n are ignored).
+    as :func:`closest_hit_slot` gives them (t = -1 for a miss; lanes >= n are ignored), or
+    t = :data:`NOT_TRACED` on every lane when the packet is not coherent.
 
     When the rays' direction signs and watertight-test axes agree (the camera rays through one
     pixel, except where a pixel straddles an axis), the packet walks the BVH once with a box
     test that bounds all its rays (:func:`_box4_interval`) and tests each triangle against
     all lanes at once with the single-ray test's own operations per lane; a lane's answer is
     the single ray's (exact ties between two triangles at one distance may resolve to the other
-    one). Otherwise each ray is traced alone."""
+    one). Otherwise nothing is traced: the caller traces each ray alone (a traversal here would
+    be one more copy of the single-ray code to compile)."""
     # lanes past n repeat lane 0, so that they do not widen the packet's bounds
     for k in range(wp.static(PACKET)):
         if k >= n:
@@ -469,17 +484,7 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
     b_slot = _vecpi(-1)
     b_u = _vecp()
     b_v = _vecp()
-    if not coherent:
-        for k in range(wp.static(PACKET)):
-            if k < n:
-                h, t, j, s, u, v = _walk(acc, o, wp.vec3(dx[k], dy[k], dz[k]), BIG, False, -1)
-                if h:
-                    best[k] = t
-                    b_inst[k] = j
-                    b_slot[k] = s
-                    b_u[k] = u
-                    b_v[k] = v
-    else:
+    if coherent:
         kx = r0.kx
         ky = r0.ky
         kz = r0.kz
@@ -540,7 +545,7 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
                         V = _dp8(Ax, Cy, Ay, Cx)
                         W = _dp8(Bx, Ay, By, Ax)
                         T = wp.cw_mul(U, sz8 * A[kz]) + wp.cw_mul(V, sz8 * B[kz]) + wp.cw_mul(W, sz8 * C[kz])
-                        for k in range(wp.static(PACKET)):
+                        for k in range(n):  # a loop, not unrolled: compile time
                             Uk = U[k]
                             Vk = V[k]
                             Wk = W[k]
@@ -586,5 +591,5 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
                 break
     t_out = _vecp()
     for k in range(wp.static(PACKET)):
-        t_out[k] = wp.where(b_slot[k] >= 0, best[k], -1.0)
+        t_out[k] = wp.where(coherent, wp.where(b_slot[k] >= 0, best[k], -1.0), NOT_TRACED)
     return t_out, b_inst, b_slot, b_u, b_v

@@ -3,12 +3,19 @@
 ``closest_hit(acc, o, d, tmax)`` returns (hit, t, face, u, v) with Warp's conventions
 (``wp.mesh_query_ray``: the hit point is u a + v b + (1 - u - v) c for the face's vertices
 (a, b, c) in index order); ``any_hit(acc, o, d, tmax)`` returns whether anything lies in
-[0, tmax). Traversal: the top-level BVH over instance boxes and each instance's bottom-level
-BVH (4-wide nodes, :class:`Node`) are walked nearest child first, each with a 64-entry stack of
-(node, entry distance) that skips entries beyond the current hit. Triangles use the watertight test of Woop, Benthin & Wald 2013 with the ray's shear
-constants computed once per ray, as Warp's own ``intersect_ray_tri_woop`` does per triangle, and
-its edge functions computed exactly as Warp's ``diff_product`` (with its float64 fallback on
-edges), and Warp's choice of axes, so the two agree on hit and miss.
+[0, tmax). The renderer's variants: ``closest_hit_slot`` reports the instance and the triangle's
+slot in the shared bottom level instead of the global face, ``closest_hit_slot`` and
+``any_hit_skip`` leave out one instance (``skip_after`` names the convex mesh a ray leaves, see
+:func:`wpt.accel.convexity`), and ``closest_hit_packet`` traces up to :data:`PACKET` rays from
+one origin together.
+
+Traversal: the top-level BVH over instance boxes and each instance's bottom-level BVH (4-wide
+nodes, :class:`Node`) are walked nearest child first, each with a 64-entry stack of (node, entry
+distance) that skips entries beyond the current hit. Triangles use the watertight test of Woop,
+Benthin & Wald 2013 with the ray's shear constants computed once per ray, as Warp's own
+``intersect_ray_tri_woop`` does per triangle, its edge functions computed exactly as Warp's
+``diff_product`` (with its float64 fallback on edges), and Warp's choice of axes, so the two
+agree on hit and miss.
 """
 
 from __future__ import annotations

@@ -6,7 +6,8 @@ cosine-distributed bounce rays from sphere surfaces, shadow rays from sphere sur
 area light), casts each with wpt.traverse (closest_hit / any_hit; the camera rays also as packets of 8 rays
 through one pixel, closest_hit_packet, the way the renderer traces them) and with Warp's
 mesh_query_ray(_anyhit) on 1 and 2 threads, and prints the median rays/s of several rounds and
-the agreement of the two (hit/miss, face, |dt|).
+the agreement of the two (hit/miss, face, |dt|); with embreex installed (optional ``bench``
+extra) also Embree's single-ray rate on the same rays (``rtcIntersect1`` / ``rtcOccluded1``).
 
     python benchmarks/bench_raycast.py [--rays 1048576] [--rounds 3]
 
@@ -164,6 +165,43 @@ def cast(kernel, target, o, d, tm, threads, outs, dim):
     return time.perf_counter() - t0
 
 
+def embree_scene(V, F):
+    """An embreex scene of the merged triangles (None if embreex is not installed)."""
+    try:
+        from embreex import rtcore_scene as rtcs
+        from embreex.mesh_construction import TriangleMesh
+    except ImportError:
+        return None
+    sc = rtcs.EmbreeScene()
+    TriangleMesh(scene=sc, vertices=np.ascontiguousarray(V[F], np.float32))
+    return sc
+
+
+def embree_cast(sc, o, d, tm, threads):
+    """(seconds, faces or occlusion) of embreex's single-ray queries, split over ``threads``
+    Python threads (embreex releases the GIL while it traces)."""
+    n = len(o)
+    out = np.zeros(n, np.int64)
+    tt = np.zeros(n, np.float32)
+
+    def part(a, b):
+        if tm is None:
+            r = sc.run(o[a:b], d[a:b], output=1)
+            out[a:b] = r["primID"]
+            tt[a:b] = r["tfar"]
+        else:
+            out[a:b] = np.where(sc.run(o[a:b], d[a:b], query="OCCLUDED", dists=tm[a:b]) != -1, 1, 0)
+
+    t0 = time.perf_counter()
+    cuts = np.linspace(0, n, threads + 1).astype(int)
+    ths = [threading.Thread(target=part, args=(cuts[i], cuts[i + 1])) for i in range(threads)]
+    for t in ths:
+        t.start()
+    for t in ths:
+        t.join()
+    return time.perf_counter() - t0, out, tt
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rays", type=int, default=1 << 20, help="Rays per batch.")
@@ -180,10 +218,17 @@ def main():
     t0 = time.perf_counter()
     mesh = wp.Mesh(points=wp.array(V.astype(np.float32), dtype=wp.vec3), indices=wp.array(F.reshape(-1).astype(np.int32), dtype=int))
     t_mesh = time.perf_counter() - t0
+    from wpt.accel import build_wide
+
+    t0 = time.perf_counter()
+    build_wide(*meshes[0])  # one sphere's bottom level, uncached
+    t_blas = time.perf_counter() - t0
     print(f"geometry: {len(F)} triangles; wpt BVH {acc_data.n_blas} bottom levels, {len(acc_data.node_child)} nodes, "
-          f"build {t_build:.3f} s (cached on disk; first build {acc_data.build_seconds:.2f} s in this call); "
+          f"{t_build:.3f} s with the bottom levels cached on disk (the sphere's built afresh: {t_blas:.2f} s); "
           f"wp.Mesh build {t_mesh:.3f} s")
-    print(f"{'batch':8} {'rays':>9} {'wpt 1T':>8} {'warp 1T':>8} {'wpt 2T':>8} {'warp 2T':>8} {'wpt/warp':>9}  agreement")
+    esc = embree_scene(V, F)
+    emb_cols = f" {'embree 1T':>9} {'embree 2T':>9}" if esc is not None else ""
+    print(f"{'batch':8} {'rays':>9} {'wpt 1T':>8} {'warp 1T':>8} {'wpt 2T':>8} {'warp 2T':>8} {'wpt/warp':>9}{emb_cols}  agreement")
     for name, (o, d, tm) in data.items():
         n = len(o)
         res = {}
@@ -203,6 +248,15 @@ def main():
                          1024 // PACKET if k is wpt_packet else 1024)
                     times[(eng, th)].append(cast(k, target, o, d, tm, th, outs, n // PACKET if k is wpt_packet else n))
                     res[eng] = [x.numpy() for x in outs]
+        emb = ""
+        if esc is not None:
+            et = {1: [], 2: []}
+            for _ in range(args.rounds):
+                for th in (1, 2):
+                    sec, ef, et_t = embree_cast(esc, o, d, tm, th)
+                    et[th].append(sec)
+            emb = f" {n / np.median(et[1]) / 1e6:9.2f} {n / np.median(et[2]) / 1e6:9.2f}"
+            res["embree"] = [ef, et_t]
         med = {key: n / np.median(v) / 1e6 for key, v in times.items()}
         if tm is None:
             fa, ta = res["wpt"]
@@ -210,12 +264,18 @@ def main():
             both = (fa >= 0) & (fb >= 0)
             agree = (f"hit/miss {np.mean((fa >= 0) == (fb >= 0)):.6%}, face {np.mean(fa == fb):.5%}, "
                      f"max |dt| {np.max(np.abs(ta - tb)[both]) if both.any() else 0:.2e}")
+            if "embree" in res:
+                agree += f"; embree vs warp: hit/miss {np.mean((res['embree'][0] >= 0) == (fb >= 0)):.5%}"
         else:
             agree = f"occlusion {np.mean(res['wpt'][0] == res['warp'][0]):.6%} ({res['wpt'][0].mean():.2%} occluded)"
+            if "embree" in res:
+                agree += f"; embree vs warp {np.mean(res['embree'][0] == res['warp'][0]):.5%}"
         ratio = np.median([a / b for a, b in zip(times[("warp", 1)], times[("wpt", 1)])])
         print(f"{name:8} {n:9d} {med[('wpt', 1)]:8.2f} {med[('warp', 1)]:8.2f} {med[('wpt', 2)]:8.2f} "
-              f"{med[('warp', 2)]:8.2f} {ratio:8.2f}x  {agree}")
-    print("M rays/s, medians of", args.rounds, "rounds; wpt/warp = median per-round ratio at 1 thread")
+              f"{med[('warp', 2)]:8.2f} {ratio:8.2f}x{emb}  {agree}")
+    print("M rays/s, medians of", args.rounds, "rounds; wpt/warp = median per-round ratio at 1 thread"
+          + ("; embree: embreex single-ray queries on the merged triangles" if esc is not None else
+             "; embreex not installed (pip install -e '.[bench]'): no Embree columns"))
 
 
 if __name__ == "__main__":

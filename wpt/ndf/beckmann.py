@@ -14,8 +14,9 @@ Samplers:
   phi = 2 pi u2; pdf D cos. ln(1 - u1) is computed as log1p(-u1) with u1 <= 1 - 2^-24.
 - ``vndf``: visible normals after Jakob 2014: stretch wo to alpha = 1, sample the visible-slope
   CDF  F(b) = 1 + b + tan(theta) exp(-erfinv(b)^2)/sqrt(pi),  b = erf(x) in [-1, erf(cot theta)],
-  invert it with Mitsuba 3's initial guess and **bracketed** Newton steps (a fixed count of 8 with
-  bisection when a step leaves the bracket, instead of Mitsuba's 3 unguarded steps), draw
+  invert it with Mitsuba 3's initial guess and **bracketed** Newton steps (at most 8, stopping
+  once b is a fixed point, with bisection when a step leaves the bracket, instead of Mitsuba's 3
+  unguarded steps), draw
   y = erfinv(2 u2 - 1), rotate, unstretch. Normal incidence (sin(theta) < 1e-5) uses the exact
   2D Gaussian r = sqrt(-ln(1 - u1)). Deviation: b and 2 u2 - 1 are kept 3e-7 inside (-1, 1), which
   drops visible slopes beyond about 3.7 (relative mass < 1e-6).
@@ -98,16 +99,20 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any):
             hi = b
         elif value < zero:
             lo = b
-        if value != zero:  # guard: beckmann-vndf-converged
-            # Newton step if it stays in the bracket (a step that rounds to b itself is kept:
-            # converged), else bisection
-            deriv = one - slope * tan_t
-            nb = (lo + hi) * type(u1)(0.5)
-            if deriv > zero:  # guard: beckmann-vndf-deriv
-                t = b - value / deriv
-                if t >= lo and t <= hi:  # guard: beckmann-vndf-bracket
-                    nb = t
-            b = nb
+        if value == zero:  # guard: beckmann-vndf-converged
+            break
+        # Newton step if it stays in the bracket (a step that rounds to b itself is kept:
+        # converged), else bisection
+        deriv = one - slope * tan_t
+        nb = (lo + hi) * type(u1)(0.5)
+        if deriv > zero:  # guard: beckmann-vndf-deriv
+            t = b - value / deriv
+            if t >= lo and t <= hi:  # guard: beckmann-vndf-bracket
+                nb = t
+        if nb == b:
+            # b is a fixed point: the next steps would compute the same value and step again
+            break
+        b = nb
     return wp.erfinv(wp.clamp(b, -lim, lim)), sy  # guard: beckmann-vndf-final
 
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 LEAF_SIZE = 4
-#: traversal stack entries per BVH level (wpt.traverse); :func:`collapse` checks the need
+#: traversal stack entries (wpt.traverse); :func:`build` checks the need (:func:`stack_need`)
 STACK = 64
 MAX_DEPTH = 40  # past this depth a node becomes a leaf as soon as it fits one (<= 7 triangles)
 
@@ -183,16 +183,6 @@ def collapse(b: Blas, width: int = WIDTH) -> Wide:
             else:
                 ch[k] = ref
         los[w], his[w], childs[w] = lo, hi, ch
-    # stack entries a traversal can hold: along each path, every node leaves up to (hit
-    # children - 1) entries behind
-    need = np.zeros(len(childs), np.int64)
-    for w in range(len(childs) - 1, -1, -1):  # children come after their parent
-        ch = childs[w]
-        n_kids = int(np.sum(np.isfinite(los[w][0])))
-        below = max([int(need[c]) for c in ch if c >= 0], default=0)
-        need[w] = max(n_kids - 1, 0) + below
-    if need[0] + 1 > STACK:
-        raise ValueError(f"BVH too deep for the traversal stack ({need[0] + 1} > {STACK} entries)")
     return Wide(np.asarray(los, float).reshape(-1, 3, width), np.asarray(his, float).reshape(-1, 3, width),
                 np.asarray(childs, np.int64).reshape(-1, width), b.tri_order)
 
@@ -308,6 +298,17 @@ def convexity_cached(v: np.ndarray, f: np.ndarray) -> int:
     return int(z["k"][0])
 
 
+def stack_need(w: Wide) -> int:
+    """The most stack entries a traversal of ``w`` can hold: along each path from the root,
+    every node leaves up to (children - 1) entries behind, plus the one being visited."""
+    n_kids = np.sum(np.isfinite(w.lo[:, 0, :]), axis=1)
+    need = np.zeros(len(w.child), np.int64)
+    for i in range(len(w.child) - 1, -1, -1):  # children come after their parent
+        below = max([int(need[c]) for c in w.child[i] if c >= 0], default=0)
+        need[i] = max(int(n_kids[i]) - 1, 0) + below
+    return int(need[0]) + 1 if len(need) else 1
+
+
 @dataclass
 class SceneAccel:
     """Upload-ready arrays of the two-level BVH (see the module docstring)."""
@@ -416,6 +417,11 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None, convex
     from wpt.bvh_build import build_bvh_binned
 
     tlas = collapse(build_bvh_binned(inst_lo, inst_hi, 1))
+    # one stack holds the top level's entries, one leaf's instance markers and an instance's
+    # entries (wpt.traverse._walk), each node writing up to WIDTH slots above the top
+    need = stack_need(tlas) + 7 + max([stack_need(b) for b in node_parts], default=1) + WIDTH
+    if need > STACK:
+        raise ValueError(f"scene BVH too deep for the traversal stack ({need} > {STACK} entries)")
     perm = tlas.tri_order
     node_parts.append(tlas)
     cat = lambda xs: np.concatenate(xs) if xs else np.zeros((0, 3))  # noqa: E731

@@ -10,8 +10,9 @@ slot in the shared bottom level instead of the global face, ``closest_hit_slot``
 one origin together.
 
 Traversal: the top-level BVH over instance boxes and each instance's bottom-level BVH (4-wide
-nodes, :class:`Node`) are walked nearest child first, each with a 64-entry stack of (node, entry
-distance) that skips entries beyond the current hit. Triangles use the watertight test of Woop,
+nodes, :class:`Node`) are walked nearest child first on one 64-entry stack of (node, entry
+distance) that skips entries beyond the current hit (an instance is entered when its marked
+entry is popped). Triangles use the watertight test of Woop,
 Benthin & Wald 2013 with the ray's shear constants computed once per ray, as Warp's own
 ``intersect_ray_tri_woop`` does per triangle, its edge functions computed exactly as Warp's
 ``diff_product`` (with its float64 fallback on edges), and Warp's choice of axes, so the two
@@ -25,6 +26,8 @@ import warp as wp
 from wpt.accel import CONVEX_FLAT, CONVEX_IN, CONVEX_OUT, STACK
 
 BIG = 1.0e30
+#: the entry distance that marks a stack entry as an instance to enter
+ENTER = -2.0
 
 _stack_i = wp.types.vector(length=STACK, dtype=wp.int32)
 _stack_f = wp.types.vector(length=STACK, dtype=wp.float32)
@@ -206,83 +209,23 @@ def _tri(r: Ray, o: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
     return _lane_hit(U, V, W, T, U + V + W)
 
 
-@wp.func(inline=True)
-def _blas(acc: Accel, r: Ray, inst: int, t_best: float, any_hit: bool):
-    """Traverse one instance's BLAS; returns (hit, t, slot, u, v) for hits closer than t_best."""
-    ins = acc.insts[inst]
-    node0 = ins.node0
-    tri0 = ins.tri0
-    o = r.o - ins.offset
-    oi = wp.cw_mul(o, r.inv)
-    st = _stack_i()
-    stt = _stack_f()
-    sp = int(0)
-    ref = int(0)
-    best_t = float(t_best)
-    best_slot = int(-1)
-    best_u = float(0.0)
-    best_v = float(0.0)
-    while True:
-        if ref >= 0:
-            ni = node0 + ref
-            tn, tf = _box4(acc.nodes, ni, r.inv, oi, best_t)
-            # push the hit children, nearest on top (insertion into the new top entries;
-            # any-hit queries skip the ordering)
-            base = sp
-            for k in range(4):
-                if tn[k] <= tf[k]:
-                    t = tn[k]
-                    j = sp
-                    if not any_hit:
-                        while j > base and stt[j - 1] < t:
-                            st[j] = st[j - 1]
-                            stt[j] = stt[j - 1]
-                            j -= 1
-                    st[j] = acc.nodes[ni].child[k]
-                    stt[j] = t
-                    sp += 1
-            if sp > base:
-                sp -= 1
-                ref = st[sp]
-                continue
-        else:
-            code = -1 - ref
-            first = tri0 + (code >> 3)
-            for k in range(code & 7):
-                s = first + k
-                tr = acc.tris[s]
-                h, t, u, v = _tri(r, o, tr.a, tr.b, tr.c)
-                if h and t >= 0.0 and t < best_t:
-                    best_t = t
-                    best_slot = s
-                    best_u = u
-                    best_v = v
-                    if any_hit:
-                        return True, best_t, best_slot, best_u, best_v
-        # pop the next node that may still hold a closer hit
-        found = bool(False)
-        while sp > 0:
-            sp -= 1
-            if stt[sp] < best_t:
-                ref = st[sp]
-                found = True
-                break
-        if not found:
-            break
-    return best_slot >= 0, best_t, best_slot, best_u, best_v
-
-
 @wp.func
 def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: int):
-    """Top level: traverse the BVH over instance boxes near child first, then each BLAS
-    (except instance ``skip``)."""
+    """Traverse the top-level BVH over instance boxes and each instance's BVH (except instance
+    ``skip``) nearest child first, on one stack: a top-level leaf pushes its instances, marked
+    by an entry distance of -2, and popping a marker enters that instance's BVH (in its own
+    space) until the stack is back below it. Returns (hit, t, instance, slot, u, v)."""
     r = make_ray(o, d)
-    oi = wp.cw_mul(r.o, r.inv)
-    node0 = acc.tlas_node0
     st = _stack_i()
     stt = _stack_f()
     sp = int(0)
     ref = int(0)
+    inst = int(-1)  # the instance being walked; -1: the top level
+    level_sp = int(-1)  # stack depth below the current instance's entries
+    node0 = acc.tlas_node0
+    tri0 = int(0)
+    ol = o
+    oi = wp.cw_mul(o, r.inv)
     best_t = float(tmax)
     best_inst = int(-1)
     best_slot = int(-1)
@@ -313,23 +256,47 @@ def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: 
                 continue
         else:
             code = -1 - ref
-            first = code >> 3
-            for k in range(code & 7):
-                j = first + k
-                if j == skip:
-                    continue
-                h, t, s, u, v = _blas(acc, r, j, best_t, any_hit)
-                if h:
-                    best_t = t
-                    best_inst = j
-                    best_slot = s
-                    best_u = u
-                    best_v = v
-                    if any_hit:
-                        return True, best_t, best_inst, best_slot, best_u, best_v
+            if inst < 0:
+                first = code >> 3
+                for q in range(code & 7):
+                    if first + q != skip:
+                        st[sp] = first + q
+                        stt[sp] = ENTER
+                        sp += 1
+            else:
+                first = tri0 + (code >> 3)
+                for k in range(code & 7):
+                    s = first + k
+                    tr = acc.tris[s]
+                    h, t, u, v = _tri(r, ol, tr.a, tr.b, tr.c)
+                    if h and t >= 0.0 and t < best_t:
+                        best_t = t
+                        best_inst = inst
+                        best_slot = s
+                        best_u = u
+                        best_v = v
+                        if any_hit:
+                            return True, best_t, best_inst, best_slot, best_u, best_v
+        # pop the next entry that may still hold a closer hit; leave an instance when its
+        # entries are used up, enter one when its marker comes up
         found = bool(False)
         while sp > 0:
+            if inst >= 0 and sp == level_sp:
+                inst = -1
+                node0 = acc.tlas_node0
+                ol = o
+                oi = wp.cw_mul(o, r.inv)
             sp -= 1
+            if stt[sp] == ENTER:
+                inst = st[sp]
+                node0 = acc.insts[inst].node0
+                tri0 = acc.insts[inst].tri0
+                ol = o - acc.insts[inst].offset
+                oi = wp.cw_mul(ol, r.inv)
+                level_sp = sp
+                ref = 0
+                found = True
+                break
             if stt[sp] < best_t:
                 ref = st[sp]
                 found = True
@@ -341,13 +308,13 @@ def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: 
 
 @wp.func
 def _walk_closest(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, skip: int):
-    """:func:`_walk` for closest hits, compiled once (however many call sites a kernel has)."""
+    """:func:`_walk` for closest hits."""
     return _walk(acc, o, d, tmax, False, skip)
 
 
 @wp.func(inline=False)
 def _walk_any(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, skip: int):
-    """:func:`_walk` for any hit, compiled once."""
+    """:func:`_walk` for any hit, compiled once however many call sites a kernel has."""
     h, t, j, s, u, v = _walk(acc, o, d, tmax, True, skip)
     return h
 
@@ -527,12 +494,12 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
             else:
                 code = -1 - ref
                 if inst < 0:
-                    # a top-level leaf: its instances go on the stack, marked -2 in the
-                    # distance's place, and are entered when popped
+                    # a top-level leaf: its instances go on the stack, marked ENTER in
+                    # the distance's place, and are entered when popped (as in _walk)
                     first = code >> 3
                     for q in range(code & 7):
                         st[sp] = first + q
-                        stt[sp] = -2.0
+                        stt[sp] = ENTER
                         sp += 1
                 else:
                     first = acc.insts[inst].tri0 + (code >> 3)
@@ -582,7 +549,7 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
                     node0 = acc.tlas_node0
                     ol = o
                 sp -= 1
-                if stt[sp] == -2.0:
+                if stt[sp] == ENTER:
                     inst = st[sp]
                     node0 = acc.insts[inst].node0
                     ol = o - acc.insts[inst].offset

@@ -15,7 +15,9 @@ Integrator (unidirectional path tracing, like Mitsuba 3's ``path``):
   delta lobes skip NEE and count emission fully;
 - Russian roulette only after ``rr_depth`` bounces, q = min(max(throughput), 0.95);
 - surfaces are shaded two-sided (a back-face hit flips the normals); area lights emit on the
-  side their winding faces, and do not reflect.
+  side their winding faces, and do not reflect;
+- with wpt's BVH the camera rays of a pixel's pass are traced as one packet, and a ray leaving a
+  convex mesh skips that mesh (:mod:`wpt.traverse`); neither changes which surface a ray hits.
 The estimator is unbiased; a sample whose value is not finite is dropped and counted.
 """
 

@@ -56,3 +56,26 @@ def test_configs_get_distinct_kernels():
     b = get_kernel(scene_config(S.default_ladder("phong", (0.5,), spp=1)))
     assert a is not b
     assert a.module.name != b.module.name or generated_source(a) != generated_source(b)
+
+
+def _nvrtc_available():
+    import warp as wp
+
+    from wpt import _warp
+
+    _warp.init()
+    rt = wp._src.context.runtime
+    return getattr(rt, "toolkit_version", None) is not None
+
+
+@pytest.mark.skipif(not _nvrtc_available(), reason="Warp has no CUDA compiler (NVRTC) here")
+@pytest.mark.parametrize("own_accel", [True, False])
+def test_path_kernel_compiles_for_cuda(tmp_path, ggx_ladder, own_accel):
+    """The kernel builds for a GPU (PTX for sm_90 through Warp's NVRTC, no device needed) with
+    either ray caster: wpt's traversal and packets are CUDA code too, not only CPU code. (It is
+    not run: no GPU is lent to this project's tests.)"""
+    import warp as wp
+
+    k = get_kernel(scene_config(ggx_ladder), own_accel)
+    paths = wp.compile_aot_module(k.module, arch=90, module_dir=tmp_path, use_ptx=True)
+    assert paths and all(p.stat().st_size > 0 for p in paths)

@@ -17,9 +17,9 @@ import pytest
 import warp as wp
 
 from wpt import _warp
-from wpt.accel import CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, build, convexity
-from wpt.traverse import (NOT_TRACED, PACKET, Accel, _vecp, any_hit, any_hit_skip, closest_hit, closest_hit_packet,
-                          closest_hit_slot, skip_after)
+from wpt.accel import CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, bounding_balls, build, convexity
+from wpt.traverse import (BALL_MISS, BALL_OCCLUDED, NOT_TRACED, PACKET, Accel, _ball_test, _vecp, any_hit,
+                          any_hit_skip, closest_hit, closest_hit_packet, closest_hit_slot, skip_after)
 
 
 @wp.kernel(enable_backward=False)
@@ -250,6 +250,118 @@ def test_skipping_a_convex_instance_changes_no_hit():
             assert frac == 1.0, name
         else:
             assert 0.4 < frac < 0.6, (name, frac)  # rays leaving on the outer (front) side only
+
+
+def test_bounding_balls():
+    """The outer ball holds every vertex; the inner ball exists for closed convex meshes only
+    (the sphere and the inward-wound sphere; not the open cap, the torus or the plane) and lies
+    inside every face plane."""
+    for name, ((v, f), conv) in _convex_meshes().items():
+        c, r_out, r_in = bounding_balls(v, f, convexity(v, f))
+        assert np.linalg.norm(v[np.unique(f)] - c, axis=1).max() <= r_out, name
+        if name in ("sphere", "inverted sphere"):
+            a, b, cc = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+            n = np.cross(b - a, cc - a)
+            n /= np.linalg.norm(n, axis=1, keepdims=True)
+            dist = np.abs(np.einsum("ij,ij->i", c - a, n))
+            assert 0.95 * dist.min() < r_in < dist.min(), name  # an icosphere's inner ball is nearly its outer
+        else:
+            assert r_in == 0.0, name
+
+
+@wp.kernel(enable_backward=False)
+def _balls(acc: Accel, inst: wp.array(dtype=int), o: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp.vec3),
+           tmax: wp.array(dtype=float), mesh: wp.array(dtype=wp.uint64), verdict: wp.array(dtype=int),
+           own: wp.array(dtype=int), occ: wp.array(dtype=int), occ_warp: wp.array(dtype=int),
+           t: wp.array(dtype=float), t_warp: wp.array(dtype=float), whole: wp.uint64):
+    i = wp.tid()
+    j = inst[i]
+    verdict[i] = _ball_test(o[i] - acc.insts[j].offset, d[i], acc.insts[j].ball, acc.insts[j].r_in, tmax[i], True)
+    own[i] = wp.where(wp.mesh_query_ray_anyhit(mesh[i], o[i], d[i], tmax[i]), 1, 0)
+    occ[i] = wp.where(any_hit(acc, o[i], d[i], tmax[i]), 1, 0)
+    occ_warp[i] = wp.where(wp.mesh_query_ray_anyhit(whole, o[i], d[i], tmax[i]), 1, 0)
+    h, tt, f, u, v = closest_hit(acc, o[i], d[i], 1.0e30)
+    t[i] = wp.where(h, tt, -1.0)
+    q = wp.mesh_query_ray(whole, o[i], d[i], 1.0e30)
+    t_warp[i] = wp.where(q.result, q.t, -1.0)
+
+
+def test_bounding_balls_change_no_answer():
+    """Rays from outside aimed at each mesh's silhouette region (closest approach to the ball
+    center spread over 0.9 r_in .. 1.1 r_out) with limits just before and after the surface
+    crossing, rays grazing the outermost vertices, and rays from just inside the surface into
+    the inner ball: where _ball_test says BALL_MISS the mesh is not hit before tmax, where it
+    says BALL_OCCLUDED it is (wp.mesh_query_ray_anyhit on that mesh alone), and whole-scene
+    any-hit and closest-hit answers equal Warp's. Both verdicts must occur, or the test checks
+    nothing."""
+    _warp.init()
+    rng = np.random.default_rng(5)
+    ms = _convex_meshes()
+    meshes = [m for m, _ in ms.values()]
+    acc_data = build(meshes)
+    acc = acc_data.upload("cpu")
+    which = {int(m): j for j, m in enumerate(acc_data.inst_mesh)}
+    keep = []  # the wp.Mesh objects must outlive the launch
+    rows = []
+    for i, (v, f) in enumerate(meshes):
+        j = which[i]
+        c = acc_data.inst_ball[j, :3].astype(float) + acc_data.inst_offset[j]
+        r_out, r_in = float(acc_data.inst_ball[j, 3]), float(acc_data.inst_r_in[j])
+        k = 4000
+        d = rng.normal(size=(k, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        side = rng.normal(size=(k, 3))
+        side -= np.sum(side * d, axis=1, keepdims=True) * d
+        side /= np.linalg.norm(side, axis=1, keepdims=True)
+        rho = rng.uniform(0.9 * (r_in or r_out), 1.1 * r_out, k)
+        o = c + rho[:, None] * side - rng.uniform(1.5, 6.0, (k, 1)) * r_out * d
+        # limits around where the ray would enter the inner ball (or the outer one)
+        rr = r_in if r_in > 0 else r_out
+        t_in = -np.sum((o - c) * d, axis=1) - np.sqrt(np.maximum(rr * rr - rho * rho, 0.0))
+        tmax = np.where(rng.random(k) < 0.5, 1e30, t_in * rng.uniform(0.98, 1.02, k))
+        # and from just inside the surface (face centroids pulled toward the center), aimed
+        # into the inner ball, ending before the far side: inside the body, never occluded
+        q = k // 4
+        fi = rng.integers(0, len(f), q)
+        cen = v[f[fi]].mean(axis=1)
+        o[:q] = c + (cen - c) * (1 - 1e-6)
+        aim = c + 0.5 * rr * rng.uniform(-1, 1, (q, 3)) / np.sqrt(3) - o[:q]
+        d[:q] = aim / np.linalg.norm(aim, axis=1, keepdims=True)
+        tmax[:q] = 0.25 * rr
+        # and grazing the outermost vertices (closest approach 0 .. 1e-3 r_out inside them)
+        far = v[np.unique(f)]
+        rv = np.linalg.norm(far - c, axis=1)
+        far = far[rv > (1 - 1e-6) * rv.max()]
+        p = far[rng.integers(0, len(far), q)]
+        radial = (p - c) / np.linalg.norm(p - c, axis=1, keepdims=True)
+        g = rng.normal(size=(q, 3))
+        g -= np.sum(g * radial, axis=1, keepdims=True) * radial
+        d[q:2 * q] = g / np.linalg.norm(g, axis=1, keepdims=True)
+        touch = c + (p - c) * (1 - rng.uniform(0, 1e-3, (q, 1)))
+        o[q:2 * q] = touch - 3 * r_out * d[q:2 * q]
+        tmax[q:2 * q] = 1e30
+        m = wp.Mesh(points=wp.array(v.astype(np.float32), dtype=wp.vec3),
+                    indices=wp.array(f.reshape(-1).astype(np.int32), dtype=int))
+        keep.append(m)
+        rows.append((np.full(k, j), o, d, tmax, np.full(k, m.id, np.uint64)))
+    inst, o, d, tmax, mid = (np.concatenate(x) for x in zip(*rows))
+    V = np.concatenate([m[0] for m in meshes])
+    offs = np.cumsum([0] + [len(m[0]) for m in meshes])[:-1]
+    F = np.concatenate([m[1] + off for m, off in zip(meshes, offs)])
+    whole = wp.Mesh(points=wp.array(V.astype(np.float32), dtype=wp.vec3), indices=wp.array(F.reshape(-1).astype(np.int32), dtype=int))
+    n = len(o)
+    v3 = lambda x: wp.array(np.ascontiguousarray(x, np.float32), dtype=wp.vec3)  # noqa: E731
+    outs = [wp.zeros(n, dtype=int) for _ in range(4)] + [wp.zeros(n, dtype=float), wp.zeros(n, dtype=float)]
+    wp.launch(_balls, dim=n, inputs=[acc, wp.array(inst.astype(np.int32), dtype=int), v3(o), v3(d),
+                                      wp.array(tmax.astype(np.float32), dtype=float), wp.array(mid, dtype=wp.uint64),
+                                      *outs, whole.id])
+    verdict, own, occ, occ_warp, t, t_warp = (x.numpy() for x in outs)
+    assert np.mean(verdict == BALL_MISS) > 0.05 and np.mean(verdict == BALL_OCCLUDED) > 0.05
+    assert not own[verdict == BALL_MISS].any()
+    assert own[verdict == BALL_OCCLUDED].all()
+    assert np.array_equal(occ, occ_warp)
+    assert np.array_equal(t >= 0, t_warp >= 0)
+    assert np.all(np.abs(t - t_warp) <= 1e-5 * np.maximum(1.0, np.abs(t_warp)))
 
 
 @wp.kernel(enable_backward=False)

@@ -9,7 +9,9 @@ so one traversal step loads one 112-byte record and tests four boxes with 4-wide
 arithmetic. Triangles are stored in leaf order as their three vertices (no index indirection).
 Meshes that are translated copies of one another (the ladder's spheres) share one bottom-level
 BVH: the top level is a BVH over the instances (translation + world box). Each mesh's
-:func:`convexity` lets rays that leave it skip it.
+:func:`convexity` lets rays that leave it skip it, and its :func:`bounding_balls` (one
+around it, and one inside a closed convex mesh's body) let rays that miss the outer ball skip
+it and shadow rays that reach the inner one stop.
 
 The Warp functions that traverse it live in :mod:`wpt.traverse`; :func:`build` returns a
 :class:`SceneAccel` holding numpy arrays ready to upload with :meth:`SceneAccel.upload`.
@@ -194,13 +196,13 @@ CONVEX_NONE, CONVEX_OUT, CONVEX_IN, CONVEX_FLAT = 0, 1, -1, 2
 CONVEX_CHECK_MAX = 2e8
 
 
-def _closed_edge_convexity(v: np.ndarray, f: np.ndarray, n: np.ndarray, off: np.ndarray, tol: float):
+def _edge_pairs(f: np.ndarray):
     """For a closed, consistently wound mesh (every edge in exactly two faces, once in each
-    direction): the extremes over its edges of (w - p_f) . n_f, w the far vertex of the face
-    across the edge; None if the mesh is not closed and consistent."""
+    direction): (a, b), the directed edges (3 per face, face-major) paired with their reverse
+    edge in the neighbouring face; None if the mesh is not closed and consistent."""
+    if len(f) == 0:
+        return None
     e = np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2)  # directed edges, 3 per face
-    face = np.repeat(np.arange(len(f)), 3)
-    far = np.roll(f, -2, axis=1).reshape(-1)  # the vertex opposite each edge in its own face
     key = np.minimum(e[:, 0], e[:, 1]) * (int(e.max()) + 1) + np.maximum(e[:, 0], e[:, 1])
     order = np.argsort(key, kind="stable")
     k = key[order]
@@ -209,6 +211,19 @@ def _closed_edge_convexity(v: np.ndarray, f: np.ndarray, n: np.ndarray, off: np.
     a, b = order[0::2], order[1::2]
     if np.any(e[a, 0] != e[b, 1]) or np.any(e[a, 1] != e[b, 0]):
         return None  # neighbours wound the shared edge the same way
+    return a, b
+
+
+def _closed_edge_convexity(v: np.ndarray, f: np.ndarray, n: np.ndarray, off: np.ndarray, tol: float):
+    """For a closed, consistently wound mesh (:func:`_edge_pairs`): the extremes over its edges
+    of (w - p_f) . n_f, w the far vertex of the face across the edge; None if the mesh is not
+    closed and consistent."""
+    pairs = _edge_pairs(f)
+    if pairs is None:
+        return None
+    a, b = pairs
+    face = np.repeat(np.arange(len(f)), 3)
+    far = np.roll(f, -2, axis=1).reshape(-1)  # the vertex opposite each edge in its own face
     d = np.concatenate([np.einsum("ij,ij->i", v[far[b]], n[face[a]]) - off[face[a]],
                         np.einsum("ij,ij->i", v[far[a]], n[face[b]]) - off[face[b]]])
     return float(d.max()), float(d.min())
@@ -288,6 +303,45 @@ def convexity(v: np.ndarray, f: np.ndarray) -> int:
     return CONVEX_NONE
 
 
+#: relative margin of the bounding balls (of the mesh's size and of its coordinates' magnitude):
+#: far above float32 rounding of vertices and ray origins, far below anything visible
+BALL_MARGIN = 1e-5
+
+
+def bounding_balls(v: np.ndarray, f: np.ndarray, convex: int) -> tuple[np.ndarray, float, float]:
+    """(center, r_out, r_in): a ball about the mesh's box center that holds every vertex of its
+    faces (so the whole mesh), and, for a closed convex mesh (:func:`convexity` CONVEX_OUT or
+    CONVEX_IN, :func:`_edge_pairs` closed, no zero-area faces), a ball inside its body (the
+    distance to the nearest face plane), else r_in = 0. Both are widened (r_out) and narrowed
+    (r_in) by :data:`BALL_MARGIN`, and measured from the float32 center the traversal uses.
+
+    The traversal skips an instance whose outer ball the ray misses, and a shadow ray from
+    outside the outer ball that enters the inner ball before its end is occluded: it must cross
+    the closed surface on the way in, and the watertight triangle test finds that crossing
+    (Woop et al. 2013), so the answer is the full traversal's."""
+    v = np.asarray(v, np.float64)
+    f = np.asarray(f, np.int64).reshape(-1, 3)
+    if len(f) == 0:
+        return np.zeros(3, np.float32), 0.0, 0.0
+    used = v[np.unique(f)]
+    c = (0.5 * (used.min(axis=0) + used.max(axis=0))).astype(np.float32)
+    c64 = c.astype(np.float64)
+    r = float(np.sqrt(np.max(np.sum((used - c64) ** 2, axis=1))))
+    margin = BALL_MARGIN * (r + float(np.abs(used).max()) + float(np.abs(c64).max()))
+    r_out = float(np.nextafter(np.float32(r + margin), np.float32(np.inf)))
+    r_in = 0.0
+    if convex in (CONVEX_OUT, CONVEX_IN) and _edge_pairs(f) is not None:
+        a, b, cc = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+        n = np.cross(b - a, cc - a)
+        ln = np.linalg.norm(n, axis=1)
+        if np.all(ln > 1e-12 * max(r, 1e-30) ** 2):
+            s = np.einsum("ij,ij->i", c64 - a, n / ln[:, None]) * (-1.0 if convex == CONVEX_OUT else 1.0)
+            inner = float(s.min()) - margin
+            if inner > 0:
+                r_in = float(np.nextafter(np.float32(inner), np.float32(0)))
+    return c, r_out, r_in
+
+
 def convexity_cached(v: np.ndarray, f: np.ndarray) -> int:
     """:func:`convexity`, memoized in wpt's disk cache by the bytes of (v, f)."""
     from wpt import _cache
@@ -331,6 +385,8 @@ class SceneAccel:
     n_blas: int
     inst_mesh: np.ndarray  # (k,) index of the instance's mesh in the list given to build()
     inst_convex: np.ndarray  # (k,) :func:`convexity` of the instance's mesh
+    inst_ball: np.ndarray  # (k, 4) float32 :func:`bounding_balls` center (instance space), r_out
+    inst_r_in: np.ndarray  # (k,) float32 :func:`bounding_balls` r_in (0: none)
 
     def upload(self, device="cpu"):
         """The :class:`wpt.traverse.Accel` struct with the arrays on ``device``."""
@@ -353,7 +409,8 @@ class SceneAccel:
         a.tris = records(Tri, len(self.tri_a), {"a": self.tri_a, "b": self.tri_b, "c": self.tri_c, "face": self.tri_face})
         a.insts = records(Inst, len(self.inst_node0), {
             "lo": self.inst_lo, "hi": self.inst_hi, "offset": self.inst_offset,
-            "node0": self.inst_node0, "tri0": self.inst_tri0, "face0": self.inst_face0, "convex": self.inst_convex})
+            "node0": self.inst_node0, "tri0": self.inst_tri0, "face0": self.inst_face0, "convex": self.inst_convex,
+            "ball": self.inst_ball, "r_in": self.inst_r_in})
         a.n_inst = len(self.inst_node0)
         a.tlas_node0 = int(self.tlas_node0)
         self._keep = a  # the arrays must outlive the struct's use
@@ -397,6 +454,7 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None, convex
             blas_keys[j] = (np.asarray(meshes[i][0], float), f)
             offsets[i] = np.zeros(3)
     conv = [(convex_fn or convexity)(local, f) for local, f in blas_keys]
+    balls = [bounding_balls(local, f, k) for (local, f), k in zip(blas_keys, conv)]
     node_parts, tri_parts = [], []
     node0, tri0 = [], []
     n_nodes = n_tris = 0
@@ -439,6 +497,8 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None, convex
         tlas_node0=n_nodes,
         build_seconds=time.perf_counter() - t0, n_blas=len(blas_keys), inst_mesh=np.asarray(perm, np.int64),
         inst_convex=np.asarray([conv[blas_of[i]] for i in perm], np.int32),
+        inst_ball=np.asarray([[*balls[blas_of[i]][0], balls[blas_of[i]][1]] for i in perm], np.float32).reshape(-1, 4),
+        inst_r_in=np.asarray([balls[blas_of[i]][2] for i in perm], np.float32),
     )
 
 

@@ -12,7 +12,9 @@ one origin together.
 Traversal: the top-level BVH over instance boxes and each instance's bottom-level BVH (4-wide
 nodes, :class:`Node`) are walked nearest child first on one 64-entry stack of (node, entry
 distance) that skips entries beyond the current hit (an instance is entered when its marked
-entry is popped). Triangles use the watertight test of Woop,
+entry is popped, unless the ray misses the instance's outer bounding ball, or -- any-hit
+queries -- is known to be occluded by reaching its inner ball: :func:`_ball_test`,
+:func:`wpt.accel.bounding_balls`). Triangles use the watertight test of Woop,
 Benthin & Wald 2013 with the ray's shear constants computed once per ray, as Warp's own
 ``intersect_ray_tri_woop`` does per triangle, its edge functions computed exactly as Warp's
 ``diff_product`` (with its float64 fallback on edges), and Warp's choice of axes, so the two
@@ -59,7 +61,8 @@ class Tri:
 
 @wp.struct
 class Inst:
-    """An instance: its world box, translation (local -> world) and where its BLAS starts."""
+    """An instance: its world box, translation (local -> world), where its BLAS starts, and its
+    mesh's convexity and bounding balls."""
 
     lo: wp.vec3
     hi: wp.vec3
@@ -68,6 +71,8 @@ class Inst:
     tri0: wp.int32
     face0: wp.int32
     convex: wp.int32  # wpt.accel.convexity of its mesh
+    ball: wp.vec4  # wpt.accel.bounding_balls: center (instance space) and outer radius
+    r_in: wp.float32  # and inner radius (0: none)
 
 
 @wp.struct
@@ -209,6 +214,44 @@ def _tri(r: Ray, o: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
     return _lane_hit(U, V, W, T, U + V + W)
 
 
+#: what :func:`_ball_test` says of an instance
+BALL_MISS, BALL_WALK, BALL_OCCLUDED = 0, 1, 2
+
+
+@wp.func(inline=True)
+def _ball_test(ol: wp.vec3, d: wp.vec3, ball: wp.vec4, r_in: float, tmax: float, any_hit: bool):
+    """Whether the ray (``ol``: origin in the instance's space) can hit the instance within
+    [0, tmax): BALL_MISS if it misses the outer ball there; for any-hit queries BALL_OCCLUDED if
+    it starts outside the outer ball and enters the inner one before tmax (it crosses the closed
+    convex surface: wpt.accel.bounding_balls); else BALL_WALK. In float64 (the closest approach
+    to the center first, so far rays keep their precision, as pbrt-v4's sphere test does)."""
+    ox = wp.float64(ol[0]) - wp.float64(ball[0])
+    oy = wp.float64(ol[1]) - wp.float64(ball[1])
+    oz = wp.float64(ol[2]) - wp.float64(ball[2])
+    dx = wp.float64(d[0])
+    dy = wp.float64(d[1])
+    dz = wp.float64(d[2])
+    dd = dx * dx + dy * dy + dz * dz
+    tc = -(ox * dx + oy * dy + oz * dz) / dd
+    px = ox + tc * dx
+    py = oy + tc * dy
+    pz = oz + tc * dz
+    dist2 = px * px + py * py + pz * pz
+    r2 = wp.float64(ball[3]) * wp.float64(ball[3])
+    if dist2 > r2:
+        return BALL_MISS
+    half = wp.sqrt((r2 - dist2) / dd)
+    if tc + half < wp.float64(0.0) or tc - half > wp.float64(tmax):
+        return BALL_MISS
+    if any_hit:
+        ri2 = wp.float64(r_in) * wp.float64(r_in)
+        if dist2 < ri2 and ox * ox + oy * oy + oz * oz > r2:
+            t_in = tc - wp.sqrt((ri2 - dist2) / dd)
+            if t_in > wp.float64(0.0) and t_in < wp.float64(tmax):
+                return BALL_OCCLUDED
+    return BALL_WALK
+
+
 @wp.func
 def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: int):
     """Traverse the top-level BVH over instance boxes and each instance's BVH (except instance
@@ -288,10 +331,17 @@ def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: 
                 oi = wp.cw_mul(o, r.inv)
             sp -= 1
             if stt[sp] == ENTER:
-                inst = st[sp]
+                j = st[sp]
+                ol = o - acc.insts[j].offset
+                ball = _ball_test(ol, d, acc.insts[j].ball, acc.insts[j].r_in, best_t, any_hit)
+                if ball == BALL_MISS:
+                    ol = o
+                    continue
+                if ball == BALL_OCCLUDED:
+                    return True, best_t, j, int(-1), 0.0, 0.0
+                inst = j
                 node0 = acc.insts[inst].node0
                 tri0 = acc.insts[inst].tri0
-                ol = o - acc.insts[inst].offset
                 oi = wp.cw_mul(ol, r.inv)
                 level_sp = sp
                 ref = 0
@@ -550,9 +600,19 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
                     ol = o
                 sp -= 1
                 if stt[sp] == ENTER:
-                    inst = st[sp]
+                    j = st[sp]
+                    ol = o - acc.insts[j].offset
+                    enter = bool(False)
+                    for k in range(n):  # enter if any lane may hit the outer ball
+                        if _ball_test(ol, wp.vec3(dx[k], dy[k], dz[k]), acc.insts[j].ball, 0.0, best[k],
+                                      False) != BALL_MISS:
+                            enter = True
+                            break
+                    if not enter:
+                        ol = o
+                        continue
+                    inst = j
                     node0 = acc.insts[inst].node0
-                    ol = o - acc.insts[inst].offset
                     level_sp = sp
                     ref = 0
                     found = True

@@ -18,7 +18,7 @@ import warp as wp
 
 from wpt import _warp
 from wpt.accel import CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, bounding_balls, build, convexity
-from wpt.traverse import (BALL_MISS, BALL_OCCLUDED, NOT_TRACED, PACKET, Accel, _ball_test, _vecp, any_hit,
+from wpt.traverse import (BALL_CROSSES, BALL_MISS, NOT_TRACED, PACKET, Accel, _ball_test, _vecp, any_hit,
                           any_hit_skip, closest_hit, closest_hit_packet, closest_hit_slot, skip_after)
 
 
@@ -273,11 +273,16 @@ def test_bounding_balls():
 def _balls(acc: Accel, inst: wp.array(dtype=int), o: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp.vec3),
            tmax: wp.array(dtype=float), mesh: wp.array(dtype=wp.uint64), verdict: wp.array(dtype=int),
            own: wp.array(dtype=int), occ: wp.array(dtype=int), occ_warp: wp.array(dtype=int),
-           t: wp.array(dtype=float), t_warp: wp.array(dtype=float), whole: wp.uint64):
+           t: wp.array(dtype=float), t_warp: wp.array(dtype=float), t_in: wp.array(dtype=float),
+           t_own: wp.array(dtype=float), whole: wp.uint64):
     i = wp.tid()
     j = inst[i]
-    verdict[i] = _ball_test(o[i] - acc.insts[j].offset, d[i], acc.insts[j].ball, acc.insts[j].r_in, tmax[i], True)
+    vd, ti = _ball_test(o[i] - acc.insts[j].offset, d[i], acc.insts[j].ball, acc.insts[j].r_in, tmax[i])
+    verdict[i] = vd
+    t_in[i] = ti
     own[i] = wp.where(wp.mesh_query_ray_anyhit(mesh[i], o[i], d[i], tmax[i]), 1, 0)
+    qo = wp.mesh_query_ray(mesh[i], o[i], d[i], 1.0e30)
+    t_own[i] = wp.where(qo.result, qo.t, -1.0)
     occ[i] = wp.where(any_hit(acc, o[i], d[i], tmax[i]), 1, 0)
     occ_warp[i] = wp.where(wp.mesh_query_ray_anyhit(whole, o[i], d[i], tmax[i]), 1, 0)
     h, tt, f, u, v = closest_hit(acc, o[i], d[i], 1.0e30)
@@ -291,8 +296,9 @@ def test_bounding_balls_change_no_answer():
     center spread over 0.9 r_in .. 1.1 r_out) with limits just before and after the surface
     crossing, rays grazing the outermost vertices, and rays from just inside the surface into
     the inner ball: where _ball_test says BALL_MISS the mesh is not hit before tmax, where it
-    says BALL_OCCLUDED it is (wp.mesh_query_ray_anyhit on that mesh alone), and whole-scene
-    any-hit and closest-hit answers equal Warp's. Both verdicts must occur, or the test checks
+    says BALL_CROSSES it is, and its nearest hit lies before the distance given
+    (wp.mesh_query_ray on that mesh alone); and whole-scene any-hit and closest-hit answers
+    equal Warp's. Both verdicts must occur, or the test checks
     nothing."""
     _warp.init()
     rng = np.random.default_rng(5)
@@ -351,14 +357,16 @@ def test_bounding_balls_change_no_answer():
     whole = wp.Mesh(points=wp.array(V.astype(np.float32), dtype=wp.vec3), indices=wp.array(F.reshape(-1).astype(np.int32), dtype=int))
     n = len(o)
     v3 = lambda x: wp.array(np.ascontiguousarray(x, np.float32), dtype=wp.vec3)  # noqa: E731
-    outs = [wp.zeros(n, dtype=int) for _ in range(4)] + [wp.zeros(n, dtype=float), wp.zeros(n, dtype=float)]
+    outs = [wp.zeros(n, dtype=int) for _ in range(4)] + [wp.zeros(n, dtype=float) for _ in range(4)]
     wp.launch(_balls, dim=n, inputs=[acc, wp.array(inst.astype(np.int32), dtype=int), v3(o), v3(d),
                                       wp.array(tmax.astype(np.float32), dtype=float), wp.array(mid, dtype=wp.uint64),
                                       *outs, whole.id])
-    verdict, own, occ, occ_warp, t, t_warp = (x.numpy() for x in outs)
-    assert np.mean(verdict == BALL_MISS) > 0.05 and np.mean(verdict == BALL_OCCLUDED) > 0.05
+    verdict, own, occ, occ_warp, t, t_warp, t_in, t_own = (x.numpy() for x in outs)
+    assert np.mean(verdict == BALL_MISS) > 0.05 and np.mean(verdict == BALL_CROSSES) > 0.05
     assert not own[verdict == BALL_MISS].any()
-    assert own[verdict == BALL_OCCLUDED].all()
+    cross = verdict == BALL_CROSSES
+    assert own[cross].all()
+    assert np.all((t_own[cross] >= 0) & (t_own[cross] < t_in[cross]))  # closest hits stop looking at t_in
     assert np.array_equal(occ, occ_warp)
     assert np.array_equal(t >= 0, t_warp >= 0)
     assert np.all(np.abs(t - t_warp) <= 1e-5 * np.maximum(1.0, np.abs(t_warp)))

@@ -13,8 +13,8 @@ Traversal: the top-level BVH over instance boxes and each instance's bottom-leve
 nodes, :class:`Node`) are walked nearest child first on one 64-entry stack of (node, entry
 distance) that skips entries beyond the current hit (an instance is entered when its marked
 entry is popped, unless the ray misses the instance's outer bounding ball, or -- any-hit
-queries -- is known to be occluded by reaching its inner ball: :func:`_ball_test`,
-:func:`wpt.accel.bounding_balls`). Triangles use the watertight test of Woop,
+queries -- is known to be occluded by reaching its inner ball, and closest-hit queries stop
+looking beyond that point: :func:`_ball_test`, :func:`wpt.accel.bounding_balls`). Triangles use the watertight test of Woop,
 Benthin & Wald 2013 with the ray's shear constants computed once per ray, as Warp's own
 ``intersect_ray_tri_woop`` does per triangle, its edge functions computed exactly as Warp's
 ``diff_product`` (with its float64 fallback on edges), and Warp's choice of axes, so the two
@@ -215,16 +215,18 @@ def _tri(r: Ray, o: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
 
 
 #: what :func:`_ball_test` says of an instance
-BALL_MISS, BALL_WALK, BALL_OCCLUDED = 0, 1, 2
+BALL_MISS, BALL_WALK, BALL_CROSSES = 0, 1, 2
 
 
 @wp.func(inline=True)
-def _ball_test(ol: wp.vec3, d: wp.vec3, ball: wp.vec4, r_in: float, tmax: float, any_hit: bool):
-    """Whether the ray (``ol``: origin in the instance's space) can hit the instance within
-    [0, tmax): BALL_MISS if it misses the outer ball there; for any-hit queries BALL_OCCLUDED if
-    it starts outside the outer ball and enters the inner one before tmax (it crosses the closed
-    convex surface: wpt.accel.bounding_balls); else BALL_WALK. In float64 (the closest approach
-    to the center first, so far rays keep their precision, as pbrt-v4's sphere test does)."""
+def _ball_test(ol: wp.vec3, d: wp.vec3, ball: wp.vec4, r_in: float, tmax: float):
+    """What the ray (``ol``: origin in the instance's space) can do to the instance within
+    [0, tmax): (BALL_MISS, BIG) if it misses the outer ball there; (BALL_CROSSES, t) if it
+    starts outside the outer ball and enters the inner one at t < tmax, so it crosses the
+    closed convex surface before t (wpt.accel.bounding_balls); t is rounded up, so that the
+    crossing's float32 distance lies below it; else (BALL_WALK, BIG). In float64 (the closest
+    approach to the center first, so far rays keep their precision, as pbrt-v4's sphere test
+    does)."""
     ox = wp.float64(ol[0]) - wp.float64(ball[0])
     oy = wp.float64(ol[1]) - wp.float64(ball[1])
     oz = wp.float64(ol[2]) - wp.float64(ball[2])
@@ -239,17 +241,16 @@ def _ball_test(ol: wp.vec3, d: wp.vec3, ball: wp.vec4, r_in: float, tmax: float,
     dist2 = px * px + py * py + pz * pz
     r2 = wp.float64(ball[3]) * wp.float64(ball[3])
     if dist2 > r2:
-        return BALL_MISS
+        return BALL_MISS, BIG
     half = wp.sqrt((r2 - dist2) / dd)
     if tc + half < wp.float64(0.0) or tc - half > wp.float64(tmax):
-        return BALL_MISS
-    if any_hit:
-        ri2 = wp.float64(r_in) * wp.float64(r_in)
-        if dist2 < ri2 and ox * ox + oy * oy + oz * oz > r2:
-            t_in = tc - wp.sqrt((ri2 - dist2) / dd)
-            if t_in > wp.float64(0.0) and t_in < wp.float64(tmax):
-                return BALL_OCCLUDED
-    return BALL_WALK
+        return BALL_MISS, BIG
+    ri2 = wp.float64(r_in) * wp.float64(r_in)
+    if dist2 < ri2 and ox * ox + oy * oy + oz * oz > r2:
+        t_in = tc - wp.sqrt((ri2 - dist2) / dd)
+        if t_in > wp.float64(0.0) and t_in < wp.float64(tmax):
+            return BALL_CROSSES, float(t_in * wp.float64(1.000001))
+    return BALL_WALK, BIG
 
 
 @wp.func
@@ -333,12 +334,15 @@ def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: 
             if stt[sp] == ENTER:
                 j = st[sp]
                 ol = o - acc.insts[j].offset
-                ball = _ball_test(ol, d, acc.insts[j].ball, acc.insts[j].r_in, best_t, any_hit)
+                ball, t_in = _ball_test(ol, d, acc.insts[j].ball, acc.insts[j].r_in, best_t)
                 if ball == BALL_MISS:
                     ol = o
                     continue
-                if ball == BALL_OCCLUDED:
-                    return True, best_t, j, int(-1), 0.0, 0.0
+                if ball == BALL_CROSSES:
+                    if any_hit:
+                        return True, best_t, j, int(-1), 0.0, 0.0
+                    # the nearest hit is this instance's, before t_in: nothing farther counts
+                    best_t = wp.min(best_t, t_in)
                 inst = j
                 node0 = acc.insts[inst].node0
                 tri0 = acc.insts[inst].tri0
@@ -604,8 +608,8 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
                     ol = o - acc.insts[j].offset
                     enter = bool(False)
                     for k in range(n):  # enter if any lane may hit the outer ball
-                        if _ball_test(ol, wp.vec3(dx[k], dy[k], dz[k]), acc.insts[j].ball, 0.0, best[k],
-                                      False) != BALL_MISS:
+                        ball, t_in = _ball_test(ol, wp.vec3(dx[k], dy[k], dz[k]), acc.insts[j].ball, 0.0, best[k])
+                        if ball != BALL_MISS:
                             enter = True
                             break
                     if not enter:

@@ -17,9 +17,11 @@ import pytest
 import warp as wp
 
 from wpt import _warp
-from wpt.accel import CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, bounding_balls, build, convexity
-from wpt.traverse import (BALL_CROSSES, BALL_MISS, NOT_TRACED, PACKET, Accel, _ball_test, _vecp, any_hit,
-                          any_hit_skip, closest_hit, closest_hit_packet, closest_hit_slot, skip_after)
+from wpt.accel import (CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, bounding_balls, build, convexity, cube_cell,
+                       surface_walk_data)
+from wpt.traverse import (BALL_CROSSES, BALL_MISS, NOT_TRACED, PACKET, WALK_HIT, Accel, _ball_test, _cube_cell, _surface_walk,
+                          _vecp, any_hit, any_hit_skip, closest_hit, closest_hit_packet, closest_hit_slot, make_ray,
+                          skip_after)
 
 
 @wp.kernel(enable_backward=False)
@@ -274,12 +276,21 @@ def _balls(acc: Accel, inst: wp.array(dtype=int), o: wp.array(dtype=wp.vec3), d:
            tmax: wp.array(dtype=float), mesh: wp.array(dtype=wp.uint64), verdict: wp.array(dtype=int),
            own: wp.array(dtype=int), occ: wp.array(dtype=int), occ_warp: wp.array(dtype=int),
            t: wp.array(dtype=float), t_warp: wp.array(dtype=float), t_in: wp.array(dtype=float),
-           t_own: wp.array(dtype=float), whole: wp.uint64):
+           t_own: wp.array(dtype=float), walk: wp.array(dtype=int), t_walk: wp.array(dtype=float),
+           whole: wp.uint64):
     i = wp.tid()
     j = inst[i]
-    vd, ti = _ball_test(o[i] - acc.insts[j].offset, d[i], acc.insts[j].ball, acc.insts[j].r_in, tmax[i])
+    ol = o[i] - acc.insts[j].offset
+    vd, ti = _ball_test(ol, d[i], acc.insts[j].ball, acc.insts[j].r_in, tmax[i])
     verdict[i] = vd
     t_in[i] = ti
+    walk[i] = -1
+    if vd == BALL_CROSSES and acc.insts[j].cmap0 >= 0:
+        c = acc.insts[j].ball
+        s0 = acc.cmap[acc.insts[j].cmap0 + _cube_cell(ol + d[i] * ti - wp.vec3(c[0], c[1], c[2]), acc.insts[j].cmap_n)]
+        res, tw, sw, uw, vw = _surface_walk(acc, make_ray(o[i], d[i]), ol, s0, acc.insts[j].convex == CONVEX_OUT, 1.0e30)
+        walk[i] = res
+        t_walk[i] = tw
     own[i] = wp.where(wp.mesh_query_ray_anyhit(mesh[i], o[i], d[i], tmax[i]), 1, 0)
     qo = wp.mesh_query_ray(mesh[i], o[i], d[i], 1.0e30)
     t_own[i] = wp.where(qo.result, qo.t, -1.0)
@@ -357,19 +368,69 @@ def test_bounding_balls_change_no_answer():
     whole = wp.Mesh(points=wp.array(V.astype(np.float32), dtype=wp.vec3), indices=wp.array(F.reshape(-1).astype(np.int32), dtype=int))
     n = len(o)
     v3 = lambda x: wp.array(np.ascontiguousarray(x, np.float32), dtype=wp.vec3)  # noqa: E731
-    outs = [wp.zeros(n, dtype=int) for _ in range(4)] + [wp.zeros(n, dtype=float) for _ in range(4)]
+    outs = ([wp.zeros(n, dtype=int) for _ in range(4)] + [wp.zeros(n, dtype=float) for _ in range(4)]
+            + [wp.zeros(n, dtype=int), wp.zeros(n, dtype=float)])
     wp.launch(_balls, dim=n, inputs=[acc, wp.array(inst.astype(np.int32), dtype=int), v3(o), v3(d),
                                       wp.array(tmax.astype(np.float32), dtype=float), wp.array(mid, dtype=wp.uint64),
                                       *outs, whole.id])
-    verdict, own, occ, occ_warp, t, t_warp, t_in, t_own = (x.numpy() for x in outs)
+    verdict, own, occ, occ_warp, t, t_warp, t_in, t_own, walk, t_walk = (x.numpy() for x in outs)
     assert np.mean(verdict == BALL_MISS) > 0.05 and np.mean(verdict == BALL_CROSSES) > 0.05
     assert not own[verdict == BALL_MISS].any()
     cross = verdict == BALL_CROSSES
     assert own[cross].all()
     assert np.all((t_own[cross] >= 0) & (t_own[cross] < t_in[cross]))  # closest hits stop looking at t_in
+    # surface walks (the two closed spheres) find the entry nearly always, at Warp's distance
+    walked = walk >= 0
+    assert walked.sum() > 1000 and np.mean(walk[walked] == WALK_HIT) > 0.97
+    hit = walk == WALK_HIT
+    assert np.array_equal(t_walk[hit], t_own[hit])
     assert np.array_equal(occ, occ_warp)
     assert np.array_equal(t >= 0, t_warp >= 0)
     assert np.all(np.abs(t - t_warp) <= 1e-5 * np.maximum(1.0, np.abs(t_warp)))
+
+
+@wp.kernel(enable_backward=False)
+def _cells(w: wp.array(dtype=wp.vec3), n: int, out: wp.array(dtype=int)):
+    i = wp.tid()
+    out[i] = _cube_cell(w[i], n)
+
+
+def test_surface_walk_data():
+    """Neighbours are mutual and share an edge; the kernel's cube-map cells are numpy's (also on
+    axis ties and cell borders); every cell starts at a triangle near it."""
+    _warp.init()
+    import trimesh
+
+    sph = trimesh.creation.icosphere(subdivisions=3)
+    v, f = np.asarray(sph.vertices, float) + [0.3, -0.2, 0.1], np.asarray(sph.faces, np.int64)
+    order = np.random.default_rng(2).permutation(len(f))  # slots in some leaf order
+    c = np.array([0.3, -0.2, 0.1], np.float32)
+    adj, n, cmap = surface_walk_data(v, f, order, c)
+    assert n == 11 and len(cmap) == 6 * n * n
+    fs = f[order]
+    for k in range(3):
+        nb = adj[:, k]
+        assert np.all(np.any(adj[nb] == np.arange(len(fs))[:, None], axis=1))
+        edge = np.delete(fs, k, axis=1)  # the edge opposite vertex k
+        assert np.all([set(e) <= set(fs[j]) for e, j in zip(edge, nb)])
+    rng = np.random.default_rng(3)
+    w = rng.normal(size=(4000, 3))
+    w[:500] = np.round(w[:500])  # axis ties and zeros
+    w[500:1000] = rng.integers(-n, n + 1, (500, 3)) / n  # cell borders
+    w = w[np.abs(w).max(axis=1) > 0].astype(np.float32)
+    out = wp.zeros(len(w), dtype=int)
+    wp.launch(_cells, dim=len(w), inputs=[wp.array(w, dtype=wp.vec3), n, out])
+    assert np.array_equal(out.numpy(), cube_cell(w, n))
+    cen = v[fs[cmap]].mean(axis=1) - c
+    cen /= np.linalg.norm(cen, axis=1, keepdims=True)
+    cell = np.arange(6 * n * n)
+    face, iu, iv = cell // (n * n), (cell // n) % n, cell % n
+    mid = np.zeros((len(cell), 3))
+    mid[cell, face // 2] = np.where(face % 2, -1.0, 1.0)
+    mid[cell, (face // 2 + 1) % 3] = (iu + 0.5) * 2 / n - 1
+    mid[cell, (face // 2 + 2) % 3] = (iv + 0.5) * 2 / n - 1
+    mid /= np.linalg.norm(mid, axis=1, keepdims=True)
+    assert np.degrees(np.arccos(np.clip(np.sum(cen * mid, axis=1), -1, 1))).max() < 10.0  # cells ~6 degrees wide
 
 
 @wp.kernel(enable_backward=False)

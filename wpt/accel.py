@@ -342,6 +342,57 @@ def bounding_balls(v: np.ndarray, f: np.ndarray, convex: int) -> tuple[np.ndarra
     return c, r_out, r_in
 
 
+def cube_cell(w: np.ndarray, n: int) -> np.ndarray:
+    """The cell of each direction w (k, 3) on a cube map of n x n cells per face: face
+    2 axis + (w[axis] < 0) for the axis of largest |w| (the first on ties), then the other two
+    coordinates (axis + 1, axis + 2, mod 3) over |w[axis]| scaled to [0, n). As
+    wpt.traverse._cube_cell computes it."""
+    w = np.asarray(w, np.float32)
+    aw = np.abs(w)
+    axis = np.where(aw[:, 1] > aw[:, 0], 1, 0)
+    axis = np.where(aw[:, 2] > aw[np.arange(len(w)), axis], 2, axis)
+    rows = np.arange(len(w))
+    m = aw[rows, axis]
+    face = 2 * axis + (w[rows, axis] < 0)
+    cu = w[rows, (axis + 1) % 3] / m
+    cv = w[rows, (axis + 2) % 3] / m
+    iu = np.clip(((cu + np.float32(1)) * np.float32(0.5 * n)).astype(np.int64), 0, n - 1)
+    iv = np.clip(((cv + np.float32(1)) * np.float32(0.5 * n)).astype(np.int64), 0, n - 1)
+    return (face * n + iu) * n + iv
+
+
+def surface_walk_data(v: np.ndarray, f: np.ndarray, tri_order: np.ndarray, center: np.ndarray):
+    """For a closed convex mesh (:func:`bounding_balls` r_in > 0): (adj, n, cmap), the slots
+    (positions in ``tri_order``) of each slot's neighbours across the edges opposite its
+    vertices a, b, c, and a cube map of n x n cells per face (:func:`cube_cell`, directions
+    from ``center``) holding, per cell, a triangle whose centroid's direction is in or next to
+    it: where a surface walk (wpt.traverse._surface_walk) starts."""
+    f = np.asarray(f, np.int64).reshape(-1, 3)
+    a, b = _edge_pairs(f)
+    nb = np.empty((len(f), 3), np.int64)
+    nb[a // 3, (a % 3 + 2) % 3] = b // 3  # directed edge k of a face lies opposite vertex k + 2
+    nb[b // 3, (b % 3 + 2) % 3] = a // 3
+    slot_of = np.empty(len(f), np.int64)
+    slot_of[tri_order] = np.arange(len(tri_order))
+    adj = slot_of[nb[tri_order]]
+    n = int(np.clip(np.ceil(np.sqrt(len(f) / 12.0)), 1, 64))  # about two triangles per cell
+    cen = np.asarray(v, np.float64)[f].mean(axis=1) - np.asarray(center, np.float64)
+    cmap = np.full(6 * n * n, -1, np.int64)
+    cmap[cube_cell(cen, n)] = slot_of[np.arange(len(f))]
+    empty = np.flatnonzero(cmap < 0)
+    if len(empty):  # the nearest centroid direction to the cell's center
+        face, rest = empty // (n * n), empty % (n * n)
+        axis = face // 2
+        w = np.zeros((len(empty), 3))
+        w[np.arange(len(empty)), axis] = np.where(face % 2, -1.0, 1.0)
+        w[np.arange(len(empty)), (axis + 1) % 3] = ((rest // n) + 0.5) * 2.0 / n - 1.0
+        w[np.arange(len(empty)), (axis + 2) % 3] = ((rest % n) + 0.5) * 2.0 / n - 1.0
+        cu = cen / np.linalg.norm(cen, axis=1, keepdims=True)
+        best = np.argmax((w / np.linalg.norm(w, axis=1, keepdims=True)) @ cu.T, axis=1)
+        cmap[empty] = slot_of[best]
+    return adj.astype(np.int32), n, cmap.astype(np.int32)
+
+
 def convexity_cached(v: np.ndarray, f: np.ndarray) -> int:
     """:func:`convexity`, memoized in wpt's disk cache by the bytes of (v, f)."""
     from wpt import _cache
@@ -387,6 +438,10 @@ class SceneAccel:
     inst_convex: np.ndarray  # (k,) :func:`convexity` of the instance's mesh
     inst_ball: np.ndarray  # (k, 4) float32 :func:`bounding_balls` center (instance space), r_out
     inst_r_in: np.ndarray  # (k,) float32 :func:`bounding_balls` r_in (0: none)
+    tri_adj: np.ndarray  # (m, 3) int32 :func:`surface_walk_data` neighbour slots (global; 0 where none)
+    cmap: np.ndarray  # int32 all cube maps of start slots (global), concatenated
+    inst_cmap0: np.ndarray  # (k,) int32 first cell of the instance's cube map; -1: no surface walk
+    inst_cmap_n: np.ndarray  # (k,) int32 its cells per face edge
 
     def upload(self, device="cpu"):
         """The :class:`wpt.traverse.Accel` struct with the arrays on ``device``."""
@@ -407,10 +462,12 @@ class SceneAccel:
             "lox": lo[:, 0], "loy": lo[:, 1], "loz": lo[:, 2], "hix": hi[:, 0], "hiy": hi[:, 1], "hiz": hi[:, 2],
             "child": self.node_child})
         a.tris = records(Tri, len(self.tri_a), {"a": self.tri_a, "b": self.tri_b, "c": self.tri_c, "face": self.tri_face})
+        a.adj = wp.array(np.ascontiguousarray(self.tri_adj, np.int32), dtype=wp.vec3i, device=device)
+        a.cmap = wp.array(np.ascontiguousarray(self.cmap, np.int32), dtype=wp.int32, device=device)
         a.insts = records(Inst, len(self.inst_node0), {
             "lo": self.inst_lo, "hi": self.inst_hi, "offset": self.inst_offset,
             "node0": self.inst_node0, "tri0": self.inst_tri0, "face0": self.inst_face0, "convex": self.inst_convex,
-            "ball": self.inst_ball, "r_in": self.inst_r_in})
+            "ball": self.inst_ball, "r_in": self.inst_r_in, "cmap0": self.inst_cmap0, "cmap_n": self.inst_cmap_n})
         a.n_inst = len(self.inst_node0)
         a.tlas_node0 = int(self.tlas_node0)
         self._keep = a  # the arrays must outlive the struct's use
@@ -467,6 +524,15 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None, convex
         tri_parts.append((tri, b.tri_order))
         n_nodes += len(b.child)
         n_tris += len(b.tri_order)
+    # closed convex meshes: triangle neighbours and a cube map of start triangles for walks
+    walks = []
+    for (local, f), (c, r_out, r_in), first, part in zip(blas_keys, balls, tri0, tri_parts):
+        if r_in > 0:
+            adj, n, cm = surface_walk_data(local, f, part[1], c)
+            walks.append((adj + first, n, cm + first))
+        else:
+            walks.append((np.zeros((len(part[1]), 3), np.int32), 0, np.zeros(0, np.int32)))
+    cmap0 = np.cumsum([0] + [len(w[2]) for w in walks])[:-1]
 
     face0 = np.concatenate([[0], np.cumsum([len(f) for _, f in meshes])])[:-1]
     inst_lo = np.asarray([np.asarray(v, float).min(axis=0) for v, _ in meshes]).reshape(-1, 3)
@@ -499,6 +565,10 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None, convex
         inst_convex=np.asarray([conv[blas_of[i]] for i in perm], np.int32),
         inst_ball=np.asarray([[*balls[blas_of[i]][0], balls[blas_of[i]][1]] for i in perm], np.float32).reshape(-1, 4),
         inst_r_in=np.asarray([balls[blas_of[i]][2] for i in perm], np.float32),
+        tri_adj=np.concatenate([w[0] for w in walks] + [np.zeros((0, 3), np.int32)]).astype(np.int32),
+        cmap=np.concatenate([w[2] for w in walks] + [np.zeros(0, np.int32)]).astype(np.int32),
+        inst_cmap0=np.asarray([cmap0[blas_of[i]] if walks[blas_of[i]][1] else -1 for i in perm], np.int32),
+        inst_cmap_n=np.asarray([walks[blas_of[i]][1] for i in perm], np.int32),
     )
 
 

@@ -73,6 +73,8 @@ class Inst:
     convex: wp.int32  # wpt.accel.convexity of its mesh
     ball: wp.vec4  # wpt.accel.bounding_balls: center (instance space) and outer radius
     r_in: wp.float32  # and inner radius (0: none)
+    cmap0: wp.int32  # first cell of its cube map of surface-walk starts (-1: no walks)
+    cmap_n: wp.int32  # cells per cube face edge
 
 
 @wp.struct
@@ -81,6 +83,8 @@ class Accel:
 
     nodes: wp.array(dtype=Node)
     tris: wp.array(dtype=Tri)
+    adj: wp.array(dtype=wp.vec3i)  # per triangle slot: the slots across its edges (closed convex meshes)
+    cmap: wp.array(dtype=wp.int32)  # cube maps of surface-walk start slots
     insts: wp.array(dtype=Inst)
     n_inst: int
     tlas_node0: int
@@ -193,6 +197,14 @@ def _lane_hit(U: float, V: float, W: float, T: float, det: float):
 @wp.func(inline=True)
 def _tri(r: Ray, o: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
     """Watertight ray-triangle test; returns (hit, t, u, v) (t may be negative: caller checks)."""
+    U, V, W, T = _edges(r, o, a, b, c)
+    return _lane_hit(U, V, W, T, U + V + W)
+
+
+@wp.func(inline=True)
+def _edges(r: Ray, o: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
+    """The watertight test's edge functions U, V, W (of the edges opposite a, b and c) and
+    scaled distance T; the determinant is U + V + W."""
     A = a - o
     B = b - o
     C = c - o
@@ -211,7 +223,7 @@ def _tri(r: Ray, o: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
         V = float(wp.float64(Ax) * wp.float64(Cy) - wp.float64(Ay) * wp.float64(Cx))
         W = float(wp.float64(Bx) * wp.float64(Ay) - wp.float64(By) * wp.float64(Ax))
     T = U * (r.sz * A[r.kz]) + V * (r.sz * B[r.kz]) + W * (r.sz * C[r.kz])
-    return _lane_hit(U, V, W, T, U + V + W)
+    return U, V, W, T
 
 
 #: what :func:`_ball_test` says of an instance
@@ -251,6 +263,77 @@ def _ball_test(ol: wp.vec3, d: wp.vec3, ball: wp.vec4, r_in: float, tmax: float)
         if t_in > wp.float64(0.0) and t_in < wp.float64(tmax):
             return BALL_CROSSES, float(t_in * wp.float64(1.000001))
     return BALL_WALK, BIG
+
+
+#: steps a surface walk takes before it hands the ray to the BVH
+WALK_STEPS = 24
+#: what :func:`_surface_walk` found
+WALK_GIVE_UP, WALK_HIT, WALK_NONE = 0, 1, 2
+
+
+@wp.func(inline=True)
+def _cube_cell(w: wp.vec3, n: int):
+    """The cube-map cell of direction w (wpt.accel.cube_cell, the same arithmetic)."""
+    ax = wp.abs(w[0])
+    ay = wp.abs(w[1])
+    az = wp.abs(w[2])
+    axis = int(0)
+    if ay > ax:
+        axis = 1
+    m = wp.where(axis == 1, ay, ax)
+    if az > m:
+        axis = 2
+        m = az
+    face = 2 * axis + wp.where(w[axis] < 0.0, 1, 0)
+    cu = w[(axis + 1) % 3] / m
+    cv = w[(axis + 2) % 3] / m
+    iu = wp.clamp(int((cu + 1.0) * (0.5 * float(n))), 0, n - 1)
+    iv = wp.clamp(int((cv + 1.0) * (0.5 * float(n))), 0, n - 1)
+    return (face * n + iu) * n + iv
+
+
+@wp.func
+def _surface_walk(acc: Accel, r: Ray, ol: wp.vec3, s0: int, outward: bool, tmax: float):
+    """Find where a ray that crosses a closed convex mesh from outside (:func:`_ball_test`
+    BALL_CROSSES) enters it by walking over its triangles from slot ``s0``: the edge functions
+    of the watertight test say which edge the ray passes beyond, and the walk steps across it
+    (a visibility walk over the triangles facing the ray, whose projection along the ray is a
+    planar triangulation). The entry crossing is the mesh's nearest hit. Returns (WALK_HIT, t,
+    slot, u, v) with the watertight test's own answer for that triangle; WALK_NONE if the entry
+    lies at or beyond ``tmax``; WALK_GIVE_UP (the caller walks the BVH) on a triangle facing
+    away (``outward``: the winding normals point out of the body), a degenerate one, an edge
+    tie, or after :data:`WALK_STEPS` steps."""
+    s = s0
+    for step in range(WALK_STEPS):
+        tr = acc.tris[s]
+        nd = wp.dot(wp.cross(tr.b - tr.a, tr.c - tr.a), r.d)
+        if (outward and nd >= 0.0) or (not outward and nd <= 0.0):
+            return WALK_GIVE_UP, 0.0, -1, 0.0, 0.0
+        U, V, W, T = _edges(r, ol, tr.a, tr.b, tr.c)
+        det = U + V + W
+        if det == 0.0:
+            return WALK_GIVE_UP, 0.0, -1, 0.0, 0.0
+        # edge functions with the determinant's sign: all >= 0 inside
+        eu = wp.where(det > 0.0, U, -U)
+        ev = wp.where(det > 0.0, V, -V)
+        ew = wp.where(det > 0.0, W, -W)
+        if eu >= 0.0 and ev >= 0.0 and ew >= 0.0:
+            if eu == 0.0 or ev == 0.0 or ew == 0.0:
+                return WALK_GIVE_UP, 0.0, -1, 0.0, 0.0  # on an edge: the BVH settles the tie
+            h, t, u, v = _lane_hit(U, V, W, T, det)
+            if not h or t < 0.0:
+                return WALK_GIVE_UP, 0.0, -1, 0.0, 0.0
+            if t >= tmax:
+                return WALK_NONE, 0.0, -1, 0.0, 0.0
+            return WALK_HIT, t, s, u, v
+        # step across the edge the ray passes farthest beyond
+        if eu <= ev and eu <= ew:
+            s = acc.adj[s][0]
+        elif ev <= ew:
+            s = acc.adj[s][1]
+        else:
+            s = acc.adj[s][2]
+    return WALK_GIVE_UP, 0.0, -1, 0.0, 0.0
 
 
 @wp.func
@@ -341,6 +424,22 @@ def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: 
                 if ball == BALL_CROSSES:
                     if any_hit:
                         return True, best_t, j, int(-1), 0.0, 0.0
+                    c0 = acc.insts[j].cmap0
+                    if c0 >= 0:
+                        # find the entry by walking the surface from near where the ray meets
+                        # the inner ball
+                        w = ol + d * t_in - wp.vec3(acc.insts[j].ball[0], acc.insts[j].ball[1], acc.insts[j].ball[2])
+                        s0 = acc.cmap[c0 + _cube_cell(w, acc.insts[j].cmap_n)]
+                        res, tw, sw, uw, vw = _surface_walk(acc, r, ol, s0, acc.insts[j].convex == CONVEX_OUT, best_t)
+                        if res == WALK_HIT:
+                            best_t = tw
+                            best_inst = j
+                            best_slot = sw
+                            best_u = uw
+                            best_v = vw
+                        if res != WALK_GIVE_UP:
+                            ol = o
+                            continue
                     # the nearest hit is this instance's, before t_in: nothing farther counts
                     best_t = wp.min(best_t, t_in)
                 inst = j
@@ -606,12 +705,32 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
                 if stt[sp] == ENTER:
                     j = st[sp]
                     ol = o - acc.insts[j].offset
+                    # enter if a lane may hit the instance and its surface walk (as in _walk)
+                    # did not settle it
+                    c0 = acc.insts[j].cmap0
                     enter = bool(False)
-                    for k in range(n):  # enter if any lane may hit the outer ball
-                        ball, t_in = _ball_test(ol, wp.vec3(dx[k], dy[k], dz[k]), acc.insts[j].ball, 0.0, best[k])
-                        if ball != BALL_MISS:
-                            enter = True
-                            break
+                    for k in range(n):
+                        dk = wp.vec3(dx[k], dy[k], dz[k])
+                        ball, t_in = _ball_test(ol, dk, acc.insts[j].ball, acc.insts[j].r_in, best[k])
+                        if ball == BALL_MISS:
+                            continue
+                        if ball == BALL_CROSSES and c0 >= 0:
+                            w = ol + dk * t_in - wp.vec3(acc.insts[j].ball[0], acc.insts[j].ball[1], acc.insts[j].ball[2])
+                            s0 = acc.cmap[c0 + _cube_cell(w, acc.insts[j].cmap_n)]
+                            res, tw, sw, uw, vw = _surface_walk(acc, make_ray(o, dk), ol, s0,
+                                                                acc.insts[j].convex == CONVEX_OUT, best[k])
+                            if res == WALK_HIT:
+                                best[k] = tw
+                                b_inst[k] = j
+                                b_slot[k] = sw
+                                b_u[k] = uw
+                                b_v[k] = vw
+                            if res != WALK_GIVE_UP:
+                                continue
+                        enter = True
+                    worst = float(-1.0)
+                    for k in range(wp.static(PACKET)):
+                        worst = wp.max(worst, best[k])
                     if not enter:
                         ol = o
                         continue

@@ -19,9 +19,9 @@ import warp as wp
 from wpt import _warp
 from wpt.accel import (CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, bounding_balls, build, convexity, cube_cell,
                        surface_walk_data)
-from wpt.traverse import (BALL_CROSSES, BALL_MISS, NOT_TRACED, PACKET, WALK_HIT, Accel, _ball_test, _cube_cell, _surface_walk,
-                          _vecp, any_hit, any_hit_skip, closest_hit, closest_hit_packet, closest_hit_slot, make_ray,
-                          skip_after)
+from wpt.traverse import (BALL_CROSSES, BALL_MISS, NOT_TRACED, PACKET, WALK_HIT, Accel, _ball_test, _cube_cell,
+                          _leaves_convex, _surface_walk, _vecp, any_hit, any_hit_skip, closest_hit, closest_hit_packet,
+                          closest_hit_slot, make_ray, skip_after)
 
 
 @wp.kernel(enable_backward=False)
@@ -175,13 +175,18 @@ def test_renderer_with_wpt_bvh_matches_warp_mesh():
 @wp.kernel(enable_backward=False)
 def _leave(acc: Accel, inst: wp.array(dtype=int), o: wp.array(dtype=wp.vec3), n: wp.array(dtype=wp.vec3),
            d: wp.array(dtype=wp.vec3), t_skip: wp.array(dtype=float), t_all: wp.array(dtype=float),
-           skipped: wp.array(dtype=int), occ: wp.array(dtype=int)):
+           skipped: wp.array(dtype=int), occ: wp.array(dtype=int), leaves: wp.array(dtype=int),
+           j_all: wp.array(dtype=int)):
     i = wp.tid()
+    leaves[i] = -1
+    if acc.insts[inst[i]].cmap0 >= 0:
+        leaves[i] = wp.where(_leaves_convex(acc, inst[i], o[i] - acc.insts[inst[i]].offset, d[i]), 1, 0)
     sk = skip_after(acc, inst[i], n[i], d[i])
     h, t, j, s, u, v = closest_hit_slot(acc, o[i], d[i], 1.0e30, sk)
     h2, t2, j2, s2, u2, v2 = closest_hit_slot(acc, o[i], d[i], 1.0e30, -1)
     t_skip[i] = wp.where(h, t, -1.0)
     t_all[i] = wp.where(h2, t2, -1.0)
+    j_all[i] = wp.where(h2, j2, -1)
     skipped[i] = wp.where(sk >= 0, 1, 0)
     occ[i] = wp.where(any_hit_skip(acc, o[i], d[i], 1.0e30, sk) == any_hit(acc, o[i], d[i], 1.0e30), 1, 0)
 
@@ -212,7 +217,8 @@ def test_skipping_a_convex_instance_changes_no_hit():
     """Rays leaving each surface (origin offset along the face normal, as the renderer does)
     in random directions: skipping the instance skip_after names gives the same hit and the
     same occlusion as tracing everything, on a sphere, an inward-wound sphere, an open cap, a
-    torus (not convex: never skipped) and a plane."""
+    torus (not convex: never skipped) and a plane; on the two closed spheres the traversal's
+    own _leaves_convex makes exactly the same choice from the ray alone."""
     _warp.init()
     rng = np.random.default_rng(7)
     ms = _convex_meshes()
@@ -237,11 +243,16 @@ def test_skipping_a_convex_instance_changes_no_hit():
     inst, o, nf, d = (np.concatenate(x) for x in zip(*rows))
     n = len(o)
     f32 = lambda x: wp.array(np.ascontiguousarray(x, np.float32), dtype=wp.vec3)  # noqa: E731
-    outs = [wp.zeros(n, dtype=float), wp.zeros(n, dtype=float), wp.zeros(n, dtype=int), wp.zeros(n, dtype=int)]
+    outs = [wp.zeros(n, dtype=float), wp.zeros(n, dtype=float)] + [wp.zeros(n, dtype=int) for _ in range(4)]
     wp.launch(_leave, dim=n, inputs=[acc, wp.array(inst.astype(np.int32), dtype=int), f32(o), f32(nf), f32(d), *outs])
-    t_skip, t_all, skipped, occ = (x.numpy() for x in outs)
+    t_skip, t_all, skipped, occ, leaves, j_all = (x.numpy() for x in outs)
     assert np.array_equal(t_skip, t_all)
     assert occ.all()
+    # the traversal finds the same skip by itself on the closed spheres (_leaves_convex)
+    walkable = leaves >= 0
+    assert np.array_equal(np.unique(inst[walkable]), np.sort([which[0], which[1]]))
+    assert np.array_equal(leaves[walkable] == 1, skipped[walkable] == 1)
+    assert not np.any((leaves == 1) & (j_all == inst))
     names = list(ms)
     for i, name in enumerate(names):
         sel = inst == which[i]

@@ -292,7 +292,7 @@ def _cube_cell(w: wp.vec3, n: int):
     return (face * n + iu) * n + iv
 
 
-@wp.func
+@wp.func(inline=False)
 def _surface_walk(acc: Accel, r: Ray, ol: wp.vec3, s0: int, outward: bool, tmax: float):
     """Find where a ray that crosses a closed convex mesh from outside (:func:`_ball_test`
     BALL_CROSSES) enters it by walking over its triangles from slot ``s0``: the edge functions
@@ -334,6 +334,34 @@ def _surface_walk(acc: Accel, r: Ray, ol: wp.vec3, s0: int, outward: bool, tmax:
         else:
             s = acc.adj[s][2]
     return WALK_GIVE_UP, 0.0, -1, 0.0, 0.0
+
+
+@wp.func(inline=False)
+def _leaves_convex(acc: Accel, j: int, ol: wp.vec3, d: wp.vec3):
+    """Whether a ray from inside instance ``j``'s outer ball (a closed convex mesh with a cube
+    map) provably misses it: its origin ``ol`` lies in front of the plane of a face (found by
+    a surface walk from the ball center toward the origin) and its direction does not point
+    back behind that plane. The whole mesh lies behind every face plane
+    (wpt.accel.convexity), so such a ray never meets it -- the renderer's skip of the mesh a
+    ray leaves (:func:`skip_after`), found from the ray alone. The origin must clear the plane
+    by 1e-6 of its coordinates' size (float32 rounding of the origin and the vertices)."""
+    ball = acc.insts[j].ball
+    c = wp.vec3(ball[0], ball[1], ball[2])
+    w = ol - c
+    ww = wp.dot(w, w)
+    if ww > ball[3] * ball[3] or ww == 0.0:
+        return False
+    outward = acc.insts[j].convex == CONVEX_OUT
+    s0 = acc.cmap[acc.insts[j].cmap0 + _cube_cell(w, acc.insts[j].cmap_n)]
+    res, tw, sw, uw, vw = _surface_walk(acc, make_ray(c, w), c, s0, not outward, BIG)
+    if res != WALK_HIT:
+        return False
+    tr = acc.tris[sw]
+    nrm = wp.cross(tr.b - tr.a, tr.c - tr.a)
+    if not outward:
+        nrm = -nrm
+    size = wp.max(wp.max(wp.abs(ol[0]), wp.abs(ol[1])), wp.max(wp.abs(ol[2]), wp.abs(ball[3])))
+    return wp.dot(ol - tr.a, nrm) > 1.0e-6 * size * wp.length(nrm) and wp.dot(d, nrm) >= 0.0
 
 
 @wp.func
@@ -442,6 +470,10 @@ def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: 
                             continue
                     # the nearest hit is this instance's, before t_in: nothing farther counts
                     best_t = wp.min(best_t, t_in)
+                elif acc.insts[j].cmap0 >= 0:
+                    if _leaves_convex(acc, j, ol, d):
+                        ol = o
+                        continue
                 inst = j
                 node0 = acc.insts[inst].node0
                 tri0 = acc.insts[inst].tri0

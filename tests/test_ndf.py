@@ -15,9 +15,13 @@ import numpy as np
 import pytest
 
 import quadrature_reference as ref
+import warp as wp
+
 import wpt.ndf
+from wpt import _warp
 from wpt.chi2 import chi2_test
 from wpt.errors import WptError
+from wpt.shading import erfinv_
 
 NDFS = wpt.ndf.NDFS
 ALPHAS = (0.05, 0.1, 0.25, 0.5, 1.0)
@@ -299,3 +303,29 @@ def test_no_nan_inf_or_negative_at_extremes(name):
             check(f"pdf[{s}] of sample", n.pdf(wo_s, np.nan_to_num(wm), alpha, sampler=s),
                   lambda i: f"wo={wo_s[i].tolist()} u={u_s[i].tolist()}")
     assert not problems, f"{name}:\n" + "\n".join(problems)
+
+
+@wp.kernel(enable_backward=False)
+def _erfinv_kernel(x: wp.array(dtype=wp.float32), x64: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float32),
+                   y64: wp.array(dtype=wp.float64)):
+    i = wp.tid()
+    y[i] = erfinv_(x[i])
+    y64[i] = erfinv_(x64[i])
+
+
+def test_float32_erfinv_is_accurate():
+    """wpt.shading.erfinv_ in float32 (Giles 2010) against Warp's float64 erfinv (and its series
+    sqrt(pi)/2 (x + pi x^3 / 12) where |x| < 1e-4, where Warp's float64 form loses relative
+    accuracy): relative error below 3e-7 (2-4 ulp; measured 2.6e-7) over the range the Beckmann
+    sampler uses, |x| <= 1 - 5 2^-24, on a dense grid and near +-1."""
+    _warp.init()
+    lim = 1 - 2.98023223876953125e-07
+    x = np.concatenate([np.linspace(-lim, lim, 400_001), 1 - 10 ** np.linspace(-6.5, -1, 20_000),
+                        np.linspace(-1e-4, 1e-4, 2001)]).astype(np.float32)
+    x = x[(np.abs(x) <= lim) & (x != 0)]
+    y, y64 = wp.zeros(len(x), dtype=wp.float32), wp.zeros(len(x), dtype=wp.float64)
+    wp.launch(_erfinv_kernel, dim=len(x), inputs=[wp.array(x), wp.array(x.astype(np.float64)), y, y64])
+    xs = x.astype(np.float64)
+    ref = np.where(np.abs(xs) > 1e-4, y64.numpy(), np.sqrt(np.pi) / 2 * (xs + np.pi * xs**3 / 12))
+    rel = np.abs(y.numpy() - ref) / np.abs(ref)
+    assert rel.max() < 3e-7, f"max relative error {rel.max():.3g} at x = {x[np.argmax(rel)]}"

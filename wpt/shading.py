@@ -73,6 +73,46 @@ def expm1_(x: Any):
 
 
 @wp.func
+def erfinv_(x: wp.float32):
+    """erfinv in float32: Giles 2010 ("Approximating the erfinv function", GPU Computing Gems
+    Jade), his single-precision polynomials in w = -ln((1 - x)(1 + x)). Warp's CPU erfinv
+    evaluates a float64 rational (Cephes ndtri) that costs about twice as much; the Beckmann
+    visible-slope inversion calls erfinv several times per sample. Relative error below 3e-7
+    (2-4 ulp) on |x| <= 1 - 5 2^-24 (tests/test_ndf.py)."""
+    w = -wp.log((1.0 - x) * (1.0 + x))
+    p = float(0.0)
+    if w < 5.0:
+        w = w - 2.5
+        p = 2.81022636e-08
+        p = 3.43273939e-07 + p * w
+        p = -3.5233877e-06 + p * w
+        p = -4.39150654e-06 + p * w
+        p = 0.00021858087 + p * w
+        p = -0.00125372503 + p * w
+        p = -0.00417768164 + p * w
+        p = 0.246640727 + p * w
+        p = 1.50140941 + p * w
+    else:
+        w = wp.sqrt(w) - 3.0
+        p = -0.000200214257
+        p = 0.000100950558 + p * w
+        p = 0.00134934322 + p * w
+        p = -0.00367342844 + p * w
+        p = 0.00573950773 + p * w
+        p = -0.0076224613 + p * w
+        p = 0.00943887047 + p * w
+        p = 1.00167406 + p * w
+        p = 2.83297682 + p * w
+    return p * x
+
+
+@wp.func
+def erfinv_(x: wp.float64):
+    """erfinv in float64: Warp's own (exact to float64 rounding)."""
+    return wp.erfinv(x)
+
+
+@wp.func
 def reflect(wo: Any, wm: Any):
     """Mirror ``wo`` about ``wm``: 2 (wo.wm) wm - wo."""
     return type(wo[0])(2.0) * wp.dot(wo, wm) * wm - wo

@@ -15,10 +15,11 @@ Samplers:
 - ``vndf``: visible normals after Jakob 2014: stretch wo to alpha = 1, sample the visible-slope
   CDF  F(b) = 1 + b + tan(theta) exp(-erfinv(b)^2)/sqrt(pi),  b = erf(x) in [-1, erf(cot theta)],
   invert it with Mitsuba 3's initial guess and **bracketed** Newton steps (at most 8, stopping
-  once b is a fixed point, with bisection when a step leaves the bracket, instead of Mitsuba's 3
-  unguarded steps), draw
-  y = erfinv(2 u2 - 1), rotate, unstretch. Normal incidence (sin(theta) < 1e-5) uses the exact
-  2D Gaussian r = sqrt(-ln(1 - u1)). Deviation: b and 2 u2 - 1 are kept 3e-7 inside (-1, 1), which
+  once the next step is predicted below a quarter ulp (F'' step^2 / 2F'), b is a fixed point or
+  the steps cycle between two values, with bisection when a step leaves the bracket, instead of
+  Mitsuba's 3 unguarded steps; about 3 steps on average), draw y = erfinv(2 u2 - 1),
+  rotate, unstretch (float32 erfinv: Giles 2010, ``wpt.shading.erfinv_``). Normal incidence
+  (sin(theta) < 1e-5) uses the exact 2D Gaussian r = sqrt(-ln(1 - u1)). Deviation: b and 2 u2 - 1 are kept 3e-7 inside (-1, 1), which
   drops visible slopes beyond about 3.7 (relative mass < 1e-6).
 """
 
@@ -27,7 +28,7 @@ from typing import Any
 import warp as wp
 
 from wpt.ndf._common import clamp_alpha, from_spherical, make_pdf_dcos, make_pdf_vndf
-from wpt.shading import LAMBDA_MAX, ONE_MINUS_EPS, PI, SQRT_PI_INV, log1p_, sin2_theta
+from wpt.shading import LAMBDA_MAX, ONE_MINUS_EPS, PI, SQRT_PI_INV, erfinv_, log1p_, sin2_theta
 
 
 @wp.func
@@ -72,6 +73,21 @@ def sample_dcos(wo: Any, u1: Any, u2: Any, alpha: Any, tab: wp.array2d(dtype=Any
     return from_spherical(sin_t, cos_t, type(alpha)(2.0 * PI) * u2, wo)
 
 
+SQRT_PI_4 = 0.25 * PI**0.5
+
+
+@wp.func
+def _quarter_ulp(x: wp.float32):
+    """At most a quarter of the unit in the last place at x >= 0, in x's type (2^-26 x, 2^-55 x)."""
+    return x * wp.float32(1.4901161193847656e-08)  # 2^-26
+
+
+@wp.func
+def _quarter_ulp(x: wp.float64):
+    """At most a quarter of the unit in the last place at x >= 0, in x's type (2^-26 x, 2^-55 x)."""
+    return x * wp.float64(2.7755575615628914e-17)  # 2^-55
+
+
 @wp.func
 def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any):
     """Slopes (x, y) of visible normals for alpha = 1, incidence in the xz-plane (Jakob 2014)."""
@@ -80,7 +96,7 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any):
     two = type(u1)(2.0)
     lim = one - type(u1)(2.98023223876953125e-07)  # guard: beckmann-vndf-lim (5 * 2^-24 ~ 3e-7: exact in float32)
     e1 = wp.clamp(u1, type(u1)(1.0e-7), type(u1)(ONE_MINUS_EPS))  # guard: beckmann-vndf-u1
-    sy = wp.erfinv(wp.clamp(two * u2 - one, -lim, lim))  # guard: beckmann-vndf-u2
+    sy = erfinv_(wp.clamp(two * u2 - one, -lim, lim))  # guard: beckmann-vndf-u2
     if sin_t < type(u1)(1.0e-5) * cos_t:  # guard: beckmann-vndf-normal
         # normal incidence: visible slopes are the 2D Gaussian of variance 1/2 per axis
         r = wp.sqrt(-log1p_(-e1))
@@ -92,9 +108,11 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any):
     lo = -lim
     target = e1 * (one + hi + type(u1)(SQRT_PI_INV) * tan_t * wp.exp(-cot_t * cot_t))
     b = wp.clamp(hi - (one + hi) * wp.erf(wp.sqrt(-wp.log(e1))), lo, hi)  # guard: beckmann-vndf-guess
+    b_prev = type(u1)(2.0)  # the b before this one (none yet: outside [-1, 1])
     for _it in range(8):
-        slope = wp.erfinv(b)
-        value = one + b + type(u1)(SQRT_PI_INV) * tan_t * wp.exp(-slope * slope) - target
+        slope = erfinv_(b)
+        g = wp.exp(-slope * slope)
+        value = one + b + type(u1)(SQRT_PI_INV) * tan_t * g - target
         if value > zero:
             hi = b
         elif value < zero:
@@ -109,11 +127,21 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any):
             t = b - value / deriv
             if t >= lo and t <= hi:  # guard: beckmann-vndf-bracket
                 nb = t
-        if nb == b:
-            # b is a fixed point: the next steps would compute the same value and step again
+                # Newton's next step would be about F'' step^2 / (2 F'), F'' = -tan erfinv'(b)
+                # = -tan sqrt(pi)/2 / g: below a quarter ulp of t, t is the root (to float32)
+                step = t - b
+                ulp4 = _quarter_ulp(wp.max(wp.abs(t), type(u1)(1.0e-3)))
+                if step * step * tan_t * type(u1)(SQRT_PI_4) < ulp4 * g * deriv:
+                    b = t
+                    break
+        if nb == b or nb == b_prev:
+            # b is a fixed point (the next steps would compute the same value and step again),
+            # or the steps cycle between two values, both where F's float32 rounding hides the
+            # root's side
             break
+        b_prev = b
         b = nb
-    return wp.erfinv(wp.clamp(b, -lim, lim)), sy  # guard: beckmann-vndf-final
+    return erfinv_(wp.clamp(b, -lim, lim)), sy  # guard: beckmann-vndf-final
 
 
 @wp.func

@@ -11,7 +11,9 @@ Meshes that are translated copies of one another (the ladder's spheres) share on
 BVH: the top level is a BVH over the instances (translation + world box). Each mesh's
 :func:`convexity` lets rays that leave it skip it, and its :func:`bounding_balls` (one
 around it, and one inside a closed convex mesh's body) let rays that miss the outer ball skip
-it and shadow rays that reach the inner one stop.
+it and shadow rays that reach the inner one stop; closed convex meshes also store their
+triangles' neighbours and a cube map of start triangles for surface walks
+(:func:`surface_walk_data`).
 
 The Warp functions that traverse it live in :mod:`wpt.traverse`; :func:`build` returns a
 :class:`SceneAccel` holding numpy arrays ready to upload with :meth:`SceneAccel.upload`.

@@ -13,8 +13,11 @@ Traversal: the top-level BVH over instance boxes and each instance's bottom-leve
 nodes, :class:`Node`) are walked nearest child first on one 64-entry stack of (node, entry
 distance) that skips entries beyond the current hit (an instance is entered when its marked
 entry is popped, unless the ray misses the instance's outer bounding ball, or -- any-hit
-queries -- is known to be occluded by reaching its inner ball, and closest-hit queries stop
-looking beyond that point: :func:`_ball_test`, :func:`wpt.accel.bounding_balls`). Triangles use the watertight test of Woop,
+queries -- is known to be occluded by reaching its inner ball: :func:`_ball_test`,
+:func:`wpt.accel.bounding_balls`). On a closed convex mesh a closest-hit ray that reaches the
+inner ball finds its entry triangle by walking over the mesh's triangles instead
+(:func:`_surface_walk`), and a ray starting just outside it and pointing away skips it
+(:func:`_leaves_convex`). Triangles use the watertight test of Woop,
 Benthin & Wald 2013 with the ray's shear constants computed once per ray, as Warp's own
 ``intersect_ray_tri_woop`` does per triangle, its edge functions computed exactly as Warp's
 ``diff_product`` (with its float64 fallback on edges), and Warp's choice of axes, so the two

@@ -13,10 +13,9 @@ import zlib
 
 import numpy as np
 import pytest
-
-import quadrature_reference as ref
 import warp as wp
 
+import quadrature_reference as ref
 import wpt.ndf
 from wpt import _warp
 from wpt.chi2 import chi2_test

@@ -20,8 +20,8 @@ from wpt import _warp
 from wpt.accel import (CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, bounding_balls, build, convexity, cube_cell,
                        surface_walk_data)
 from wpt.traverse import (BALL_CROSSES, BALL_MISS, NOT_TRACED, PACKET, WALK_HIT, Accel, _ball_test, _cube_cell,
-                          _leaves_convex, _surface_walk, _vecp, any_hit, any_hit_skip, closest_hit, closest_hit_packet,
-                          closest_hit_slot, make_ray, skip_after)
+                          _leaves_convex, _surface_walk, _vecp, _walk_start, any_hit, any_hit_skip, closest_hit,
+                          closest_hit_packet, closest_hit_slot, make_ray, skip_after)
 
 
 @wp.kernel(enable_backward=False)
@@ -297,9 +297,9 @@ def _balls(acc: Accel, inst: wp.array(dtype=int), o: wp.array(dtype=wp.vec3), d:
     t_in[i] = ti
     walk[i] = -1
     if vd == BALL_CROSSES and acc.insts[j].cmap0 >= 0:
-        c = acc.insts[j].ball
-        s0 = acc.cmap[acc.insts[j].cmap0 + _cube_cell(ol + d[i] * ti - wp.vec3(c[0], c[1], c[2]), acc.insts[j].cmap_n)]
-        res, tw, sw, uw, vw = _surface_walk(acc, make_ray(o[i], d[i]), ol, s0, acc.insts[j].convex == CONVEX_OUT, 1.0e30)
+        s0 = _walk_start(acc, j, ol + d[i] * ti)
+        outward = acc.insts[j].convex == CONVEX_OUT
+        res, tw, sw, uw, vw = _surface_walk(acc, make_ray(o[i], d[i]), ol, s0, outward, 1.0e30)
         walk[i] = res
         t_walk[i] = tw
     own[i] = wp.where(wp.mesh_query_ray_anyhit(mesh[i], o[i], d[i], tmax[i]), 1, 0)
@@ -376,7 +376,8 @@ def test_bounding_balls_change_no_answer():
     V = np.concatenate([m[0] for m in meshes])
     offs = np.cumsum([0] + [len(m[0]) for m in meshes])[:-1]
     F = np.concatenate([m[1] + off for m, off in zip(meshes, offs)])
-    whole = wp.Mesh(points=wp.array(V.astype(np.float32), dtype=wp.vec3), indices=wp.array(F.reshape(-1).astype(np.int32), dtype=int))
+    whole = wp.Mesh(points=wp.array(V.astype(np.float32), dtype=wp.vec3),
+                    indices=wp.array(F.reshape(-1).astype(np.int32), dtype=int))
     n = len(o)
     v3 = lambda x: wp.array(np.ascontiguousarray(x, np.float32), dtype=wp.vec3)  # noqa: E731
     outs = ([wp.zeros(n, dtype=int) for _ in range(4)] + [wp.zeros(n, dtype=float) for _ in range(4)]

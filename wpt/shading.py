@@ -107,7 +107,7 @@ def erfinv_(x: wp.float32):
 
 
 @wp.func
-def erfinv_(x: wp.float64):
+def erfinv_(x: wp.float64):  # noqa: F811 (a Warp overload, chosen by the argument's type)
     """erfinv in float64: Warp's own (exact to float64 rounding)."""
     return wp.erfinv(x)
 

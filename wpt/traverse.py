@@ -295,6 +295,14 @@ def _cube_cell(w: wp.vec3, n: int):
     return (face * n + iu) * n + iv
 
 
+@wp.func(inline=True)
+def _walk_start(acc: Accel, j: int, p: wp.vec3):
+    """The cube-map start slot of instance ``j`` for a surface walk toward point ``p`` (in the
+    instance's space): the cell of p's direction from the ball center."""
+    ball = acc.insts[j].ball
+    return acc.cmap[acc.insts[j].cmap0 + _cube_cell(p - wp.vec3(ball[0], ball[1], ball[2]), acc.insts[j].cmap_n)]
+
+
 @wp.func(inline=False)
 def _surface_walk(acc: Accel, r: Ray, ol: wp.vec3, s0: int, outward: bool, tmax: float):
     """Find where a ray that crosses a closed convex mesh from outside (:func:`_ball_test`
@@ -307,7 +315,7 @@ def _surface_walk(acc: Accel, r: Ray, ol: wp.vec3, s0: int, outward: bool, tmax:
     away (``outward``: the winding normals point out of the body), a degenerate one, an edge
     tie, or after :data:`WALK_STEPS` steps."""
     s = s0
-    for step in range(WALK_STEPS):
+    for _step in range(WALK_STEPS):
         tr = acc.tris[s]
         nd = wp.dot(wp.cross(tr.b - tr.a, tr.c - tr.a), r.d)
         if (outward and nd >= 0.0) or (not outward and nd <= 0.0):
@@ -355,8 +363,7 @@ def _leaves_convex(acc: Accel, j: int, ol: wp.vec3, d: wp.vec3):
     if ww > ball[3] * ball[3] or ww == 0.0:
         return False
     outward = acc.insts[j].convex == CONVEX_OUT
-    s0 = acc.cmap[acc.insts[j].cmap0 + _cube_cell(w, acc.insts[j].cmap_n)]
-    res, tw, sw, uw, vw = _surface_walk(acc, make_ray(c, w), c, s0, not outward, BIG)
+    res, tw, sw, uw, vw = _surface_walk(acc, make_ray(c, w), c, _walk_start(acc, j, ol), not outward, BIG)
     if res != WALK_HIT:
         return False
     tr = acc.tris[sw]
@@ -455,13 +462,11 @@ def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: 
                 if ball == BALL_CROSSES:
                     if any_hit:
                         return True, best_t, j, int(-1), 0.0, 0.0
-                    c0 = acc.insts[j].cmap0
-                    if c0 >= 0:
+                    if acc.insts[j].cmap0 >= 0:
                         # find the entry by walking the surface from near where the ray meets
                         # the inner ball
-                        w = ol + d * t_in - wp.vec3(acc.insts[j].ball[0], acc.insts[j].ball[1], acc.insts[j].ball[2])
-                        s0 = acc.cmap[c0 + _cube_cell(w, acc.insts[j].cmap_n)]
-                        res, tw, sw, uw, vw = _surface_walk(acc, r, ol, s0, acc.insts[j].convex == CONVEX_OUT, best_t)
+                        res, tw, sw, uw, vw = _surface_walk(acc, r, ol, _walk_start(acc, j, ol + d * t_in),
+                                                            acc.insts[j].convex == CONVEX_OUT, best_t)
                         if res == WALK_HIT:
                             best_t = tw
                             best_inst = j
@@ -750,8 +755,7 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
                         if ball == BALL_MISS:
                             continue
                         if ball == BALL_CROSSES and c0 >= 0:
-                            w = ol + dk * t_in - wp.vec3(acc.insts[j].ball[0], acc.insts[j].ball[1], acc.insts[j].ball[2])
-                            s0 = acc.cmap[c0 + _cube_cell(w, acc.insts[j].cmap_n)]
+                            s0 = _walk_start(acc, j, ol + dk * t_in)
                             res, tw, sw, uw, vw = _surface_walk(acc, make_ray(o, dk), ol, s0,
                                                                 acc.insts[j].convex == CONVEX_OUT, best[k])
                             if res == WALK_HIT:

@@ -19,8 +19,9 @@ Samplers:
   the steps cycle between two values, with bisection when a step leaves the bracket, instead of
   Mitsuba's 3 unguarded steps; about 3 steps on average), draw y = erfinv(2 u2 - 1),
   rotate, unstretch (float32 erfinv: Giles 2010, ``wpt.shading.erfinv_``). Normal incidence
-  (sin(theta) < 1e-5) uses the exact 2D Gaussian r = sqrt(-ln(1 - u1)). Deviation: b and 2 u2 - 1 are kept 3e-7 inside (-1, 1), which
-  drops visible slopes beyond about 3.7 (relative mass < 1e-6).
+  (sin(theta) < 1e-5) uses the exact 2D Gaussian r = sqrt(-ln(1 - u1)). Deviation: b and
+  2 u2 - 1 are kept 3e-7 inside (-1, 1), which drops visible slopes beyond about 3.7 (relative
+  mass < 1e-6).
 """
 
 from typing import Any
@@ -83,7 +84,7 @@ def _quarter_ulp(x: wp.float32):
 
 
 @wp.func
-def _quarter_ulp(x: wp.float64):
+def _quarter_ulp(x: wp.float64):  # noqa: F811 (a Warp overload, chosen by the argument's type)
     """At most a quarter of the unit in the last place at x >= 0, in x's type (2^-26 x, 2^-55 x)."""
     return x * wp.float64(2.7755575615628914e-17)  # 2^-55
 

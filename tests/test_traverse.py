@@ -208,6 +208,15 @@ def _convex_meshes():
     }
 
 
+def _convex_scene():
+    """The meshes of :func:`_convex_meshes` in one scene: (meshes by name, mesh list, SceneAccel,
+    uploaded Accel, mesh index -> instance index)."""
+    ms = _convex_meshes()
+    meshes = [m for m, _ in ms.values()]
+    acc_data = build(meshes)
+    return ms, meshes, acc_data, acc_data.upload("cpu"), {int(m): j for j, m in enumerate(acc_data.inst_mesh)}
+
+
 def test_convexity_classes():
     for name, ((v, f), want) in _convex_meshes().items():
         assert convexity(v, f) == want, name
@@ -221,11 +230,7 @@ def test_skipping_a_convex_instance_changes_no_hit():
     own _leaves_convex makes exactly the same choice from the ray alone."""
     _warp.init()
     rng = np.random.default_rng(7)
-    ms = _convex_meshes()
-    meshes = [m for m, _ in ms.values()]
-    acc_data = build(meshes)
-    acc = acc_data.upload("cpu")
-    which = {int(m): j for j, m in enumerate(acc_data.inst_mesh)}
+    ms, meshes, acc_data, acc, which = _convex_scene()
     rows = []
     for i, (v, f) in enumerate(meshes):
         k = 3000
@@ -320,15 +325,10 @@ def test_bounding_balls_change_no_answer():
     the inner ball: where _ball_test says BALL_MISS the mesh is not hit before tmax, where it
     says BALL_CROSSES it is, and its nearest hit lies before the distance given
     (wp.mesh_query_ray on that mesh alone); and whole-scene any-hit and closest-hit answers
-    equal Warp's. Both verdicts must occur, or the test checks
-    nothing."""
+    equal Warp's. Both verdicts must occur, or the test checks nothing."""
     _warp.init()
     rng = np.random.default_rng(5)
-    ms = _convex_meshes()
-    meshes = [m for m, _ in ms.values()]
-    acc_data = build(meshes)
-    acc = acc_data.upload("cpu")
-    which = {int(m): j for j, m in enumerate(acc_data.inst_mesh)}
+    ms, meshes, acc_data, acc, which = _convex_scene()
     keep = []  # the wp.Mesh objects must outlive the launch
     rows = []
     for i, (v, f) in enumerate(meshes):

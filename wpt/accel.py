@@ -389,9 +389,11 @@ def surface_walk_data(v: np.ndarray, f: np.ndarray, tri_order: np.ndarray, cente
         w[np.arange(len(empty)), axis] = np.where(face % 2, -1.0, 1.0)
         w[np.arange(len(empty)), (axis + 1) % 3] = ((rest // n) + 0.5) * 2.0 / n - 1.0
         w[np.arange(len(empty)), (axis + 2) % 3] = ((rest % n) + 0.5) * 2.0 / n - 1.0
+        w /= np.linalg.norm(w, axis=1, keepdims=True)
         cu = cen / np.linalg.norm(cen, axis=1, keepdims=True)
-        best = np.argmax((w / np.linalg.norm(w, axis=1, keepdims=True)) @ cu.T, axis=1)
-        cmap[empty] = slot_of[best]
+        step = max(1, (1 << 22) // len(f))  # cells per block: 4M dot products at a time
+        for k in range(0, len(empty), step):
+            cmap[empty[k:k + step]] = slot_of[np.argmax(w[k:k + step] @ cu.T, axis=1)]
     return adj.astype(np.int32), n, cmap.astype(np.int32)
 
 

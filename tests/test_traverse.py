@@ -199,13 +199,23 @@ def _convex_meshes():
     bowl = f[np.all(v[f][:, :, 2] < 0.2, axis=1)]  # an open cap: convex, not closed
     tor = trimesh.creation.torus(major_radius=1.0, minor_radius=0.4)
     quad = (np.array([[-4, -1.5, -4], [4, -1.5, -4], [4, -1.5, 4], [-4, -1.5, 4]], float), np.array([[0, 2, 1], [0, 3, 2]]))
+    box = trimesh.creation.box(extents=(1.2, 0.8, 1.0))
+    ell = trimesh.creation.icosphere(subdivisions=2)
     return {
         "sphere": ((v + [2.5, 0, 0], f), CONVEX_OUT),
         "inverted sphere": ((v * 0.5 + [-2.5, 0, 0], f[:, ::-1]), CONVEX_IN),
         "bowl": ((v + [0, 0, 2.5], bowl), CONVEX_OUT),
         "torus": ((np.asarray(tor.vertices, float), np.asarray(tor.faces, np.int64)), CONVEX_NONE),
         "quad": (quad, CONVEX_FLAT),
+        # closed convex shapes far from a sphere: 12 big triangles, and a 4:1:1 ellipsoid
+        "box": ((np.asarray(box.vertices, float) + [0, 0, -2.5], np.asarray(box.faces, np.int64)), CONVEX_OUT),
+        "ellipsoid": ((np.asarray(ell.vertices, float) * [1.2, 0.3, 0.3] + [0, 2.5, 0], np.asarray(ell.faces, np.int64)),
+                      CONVEX_OUT),
     }
+
+
+#: the closed convex meshes of _convex_meshes (bounding_balls gives them an inner ball)
+CLOSED_CONVEX = ("sphere", "inverted sphere", "box", "ellipsoid")
 
 
 def _convex_scene():
@@ -253,12 +263,12 @@ def test_skipping_a_convex_instance_changes_no_hit():
     t_skip, t_all, skipped, occ, leaves, j_all = (x.numpy() for x in outs)
     assert np.array_equal(t_skip, t_all)
     assert occ.all()
-    # the traversal finds the same skip by itself on the closed spheres (_leaves_convex)
+    # the traversal finds the same skip by itself on the closed convex meshes (_leaves_convex)
     walkable = leaves >= 0
-    assert np.array_equal(np.unique(inst[walkable]), np.sort([which[0], which[1]]))
+    names = list(ms)
+    assert np.array_equal(np.unique(inst[walkable]), np.sort([which[names.index(c)] for c in CLOSED_CONVEX]))
     assert np.array_equal(leaves[walkable] == 1, skipped[walkable] == 1)
     assert not np.any((leaves == 1) & (j_all == inst))
-    names = list(ms)
     for i, name in enumerate(names):
         sel = inst == which[i]
         frac = skipped[sel].mean()
@@ -277,12 +287,12 @@ def test_bounding_balls():
     for name, ((v, f), conv) in _convex_meshes().items():
         c, r_out, r_in = bounding_balls(v, f, convexity(v, f))
         assert np.linalg.norm(v[np.unique(f)] - c, axis=1).max() <= r_out, name
-        if name in ("sphere", "inverted sphere"):
+        if name in CLOSED_CONVEX:
             a, b, cc = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
             n = np.cross(b - a, cc - a)
             n /= np.linalg.norm(n, axis=1, keepdims=True)
             dist = np.abs(np.einsum("ij,ij->i", c - a, n))
-            assert 0.95 * dist.min() < r_in < dist.min(), name  # an icosphere's inner ball is nearly its outer
+            assert 0.999 * dist.min() < r_in < dist.min(), name  # up to the nearest face plane, less the margin
         else:
             assert r_in == 0.0, name
 
@@ -391,9 +401,14 @@ def test_bounding_balls_change_no_answer():
     cross = verdict == BALL_CROSSES
     assert own[cross].all()
     assert np.all((t_own[cross] >= 0) & (t_own[cross] < t_in[cross]))  # closest hits stop looking at t_in
-    # surface walks (the two closed spheres) find the entry nearly always, at Warp's distance
+    # surface walks find the entry at Warp's distance: nearly always on the two spheres; on the
+    # box and the ellipsoid the start cell (the direction from the center) often holds a
+    # triangle facing away, and those rays go to the BVH
     walked = walk >= 0
-    assert walked.sum() > 1000 and np.mean(walk[walked] == WALK_HIT) > 0.97
+    names = list(ms)
+    for name, least in (("sphere", 0.97), ("inverted sphere", 0.97), ("box", 0.5), ("ellipsoid", 0.7)):
+        sel = walked & (inst == which[names.index(name)])
+        assert sel.sum() > 30 and np.mean(walk[sel] == WALK_HIT) > least, name
     hit = walk == WALK_HIT
     assert np.array_equal(t_walk[hit], t_own[hit])
     assert np.array_equal(occ, occ_warp)

@@ -236,8 +236,9 @@ def test_skipping_a_convex_instance_changes_no_hit():
     """Rays leaving each surface (origin offset along the face normal, as the renderer does)
     in random directions: skipping the instance skip_after names gives the same hit and the
     same occlusion as tracing everything, on a sphere, an inward-wound sphere, an open cap, a
-    torus (not convex: never skipped) and a plane; on the two closed spheres the traversal's
-    own _leaves_convex makes exactly the same choice from the ray alone."""
+    torus (not convex: never skipped) and a plane; on the closed convex meshes the traversal's
+    own _leaves_convex makes exactly the same choice from the ray alone, also where the origin
+    (offset from a vertex) lies outside the mesh's outer ball."""
     _warp.init()
     rng = np.random.default_rng(7)
     ms, meshes, acc_data, acc, which = _convex_scene()
@@ -247,6 +248,7 @@ def test_skipping_a_convex_instance_changes_no_hit():
         fi = rng.integers(0, len(f), k)
         a, b, c = v[f[fi, 0]], v[f[fi, 1]], v[f[fi, 2]]
         w = rng.dirichlet((1, 1, 1), k)
+        w[:k // 8] = np.eye(3)[rng.integers(0, 3, k // 8)]  # at a vertex: outside the outer ball
         p = w[:, :1] * a + w[:, 1:2] * b + w[:, 2:] * c
         nf = np.cross(b - a, c - a)
         nf /= np.linalg.norm(nf, axis=1, keepdims=True)
@@ -424,7 +426,10 @@ def _cells(w: wp.array(dtype=wp.vec3), n: int, out: wp.array(dtype=int)):
 
 def test_surface_walk_data():
     """Neighbours are mutual and share an edge; the kernel's cube-map cells are numpy's (also on
-    axis ties and cell borders); every cell starts at a triangle near it."""
+    axis ties and cell borders); every cell starts at a triangle near it. The cones hold their
+    triangle (its vertices on two of their planes, its centroid inside) and tile the directions
+    (each random direction in one cone, up to float32 rounding); the face planes face out of the
+    body, hold their face and have the whole mesh behind them, whichever way it is wound."""
     _warp.init()
     import trimesh
 
@@ -432,7 +437,8 @@ def test_surface_walk_data():
     v, f = np.asarray(sph.vertices, float) + [0.3, -0.2, 0.1], np.asarray(sph.faces, np.int64)
     order = np.random.default_rng(2).permutation(len(f))  # slots in some leaf order
     c = np.array([0.3, -0.2, 0.1], np.float32)
-    adj, n, cmap = surface_walk_data(v, f, order, c)
+    wd = surface_walk_data(v, f, order, c, CONVEX_OUT)
+    adj, n, cmap, cone = wd["adj"], wd["n"], wd["cmap"], wd["cone"]
     assert n == 11 and len(cmap) == 6 * n * n
     fs = f[order]
     for k in range(3):
@@ -458,6 +464,24 @@ def test_surface_walk_data():
     mid[cell, (face // 2 + 2) % 3] = (iv + 0.5) * 2 / n - 1
     mid /= np.linalg.norm(mid, axis=1, keepdims=True)
     assert np.degrees(np.arccos(np.clip(np.sum(cen * mid, axis=1), -1, 1))).max() < 10.0  # cells ~6 degrees wide
+    # cones
+    tri = v[fs] - c  # (m, 3 vertices, 3)
+    assert np.allclose(np.linalg.norm(cone, axis=2), 1.0, atol=1e-6)
+    on = np.einsum("mkj,mlj->mkl", cone, tri)  # plane k against vertex l
+    for k in range(3):
+        assert np.all(on[:, k, k] > 1e-3)  # toward the vertex opposite the edge
+        assert np.abs(np.delete(on[:, k], k, axis=1)).max() < 1e-6  # through the edge's ends
+    assert np.all(np.einsum("mkj,mj->mk", cone, tri.mean(axis=1)) > 1e-3)
+    dots = np.einsum("mkj,ij->imk", cone, rng.normal(size=(2000, 3))).min(axis=2)  # (dirs, tris)
+    assert np.all(np.sum(dots >= -1e-6, axis=1) >= 1) and np.all(np.sum(dots > 1e-6, axis=1) <= 1)
+    # planes, both windings
+    for wound, conv in ((f, CONVEX_OUT), (f[:, ::-1], CONVEX_IN)):
+        pl = surface_walk_data(v, wound, order, c, conv)["plane"].astype(np.float64)
+        assert np.allclose(np.linalg.norm(pl[:, :3], axis=1), 1.0, atol=1e-6)
+        assert np.all(np.einsum("mj,mj->m", pl[:, :3], tri.mean(axis=1)) > 0.9)  # out of the body
+        own = np.einsum("mj,mkj->mk", pl[:, :3], v[wound[order]].astype(np.float32).astype(float)) - pl[:, 3:]
+        assert np.all(own <= 0) and np.all(own > -1e-6)
+        assert np.max(v @ pl[:, :3].T - pl[:, 3]) < 1e-6
 
 
 @wp.kernel(enable_backward=False)

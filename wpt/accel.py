@@ -11,8 +11,9 @@ Meshes that are translated copies of one another (the ladder's spheres) share on
 BVH: the top level is a BVH over the instances (translation + world box). Each mesh's
 :func:`convexity` lets rays that leave it skip it, and its :func:`bounding_balls` (one
 around it, and one inside a closed convex mesh's body) let rays that miss the outer ball skip
-it and shadow rays that reach the inner one stop; closed convex meshes also store their
-triangles' neighbours and a cube map of start triangles for surface walks
+it and shadow rays that reach the inner one stop; closed convex meshes also store, per
+triangle, its neighbours, the cone of directions it covers seen from the inner ball's center
+and its face plane, and a cube map of start triangles, for surface walks
 (:func:`surface_walk_data`).
 
 The Warp functions that traverse it live in :mod:`wpt.traverse`; :func:`build` returns a
@@ -363,12 +364,24 @@ def cube_cell(w: np.ndarray, n: int) -> np.ndarray:
     return (face * n + iu) * n + iv
 
 
-def surface_walk_data(v: np.ndarray, f: np.ndarray, tri_order: np.ndarray, center: np.ndarray):
-    """For a closed convex mesh (:func:`bounding_balls` r_in > 0): (adj, n, cmap), the slots
-    (positions in ``tri_order``) of each slot's neighbours across the edges opposite its
-    vertices a, b, c, and a cube map of n x n cells per face (:func:`cube_cell`, directions
-    from ``center``) holding, per cell, a triangle whose centroid's direction is in or next to
-    it: where a surface walk (wpt.traverse._surface_walk) starts."""
+def surface_walk_data(v: np.ndarray, f: np.ndarray, tri_order: np.ndarray, center: np.ndarray, convex: int):
+    """For a closed convex mesh (:func:`bounding_balls` r_in > 0; ``convex`` its
+    :func:`convexity`): a dict of per-slot arrays in ``tri_order`` (``adj``, ``cone``,
+    ``plane``) and of the mesh's cube map (``n``, ``cmap``):
+
+    - ``adj`` (m, 3): the slots of each slot's neighbours across the edges opposite its
+      vertices a, b, c;
+    - ``cone`` (m, 3, 3) float32: unit normals of the planes through ``center`` and those
+      edges, each pointing toward the third vertex, so a direction w from the center lies in
+      the triangle's cone where its dot with all three is >= 0 (the center lies inside the
+      body, so the cones of the faces tile all directions);
+    - ``plane`` (m, 4) float32: the face's unit normal pointing out of the body and an offset
+      that every vertex of the face lies on or behind (the float32 normal's dot with them,
+      rounded up). The body lies behind every face plane up to that normal's rounding;
+      wpt.traverse._leaves_convex adds a margin for it;
+    - ``cmap``: a cube map of n x n cells per face (:func:`cube_cell`, directions from
+      ``center``) holding, per cell, a triangle whose centroid's direction is in or next to
+      it: where a surface walk (wpt.traverse._surface_walk, _leaves_convex) starts."""
     f = np.asarray(f, np.int64).reshape(-1, 3)
     a, b = _edge_pairs(f)
     nb = np.empty((len(f), 3), np.int64)
@@ -377,8 +390,20 @@ def surface_walk_data(v: np.ndarray, f: np.ndarray, tri_order: np.ndarray, cente
     slot_of = np.empty(len(f), np.int64)
     slot_of[tri_order] = np.arange(len(tri_order))
     adj = slot_of[nb[tri_order]]
+    c64 = np.asarray(center, np.float64)
+    vtx = np.asarray(v, np.float64)[f[tri_order]].astype(np.float32).astype(np.float64)  # as traversed
+    tri = vtx - c64  # (m, 3 vertices, 3)
+    cone = np.empty_like(tri)
+    for k in range(3):
+        m = np.cross(tri[:, (k + 1) % 3], tri[:, (k + 2) % 3])
+        m *= np.sign(np.einsum("ij,ij->i", m, tri[:, k]))[:, None]
+        cone[:, k] = m / np.linalg.norm(m, axis=1, keepdims=True)
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]) * (1.0 if convex == CONVEX_OUT else -1.0)
+    nrm = (nrm / np.linalg.norm(nrm, axis=1, keepdims=True)).astype(np.float32)
+    off = np.einsum("ikj,ij->ik", vtx, nrm.astype(np.float64)).max(axis=1)
+    plane = np.concatenate([nrm, np.nextafter(off.astype(np.float32), np.float32(np.inf))[:, None]], axis=1)
     n = int(np.clip(np.ceil(np.sqrt(len(f) / 12.0)), 1, 64))  # about two triangles per cell
-    cen = np.asarray(v, np.float64)[f].mean(axis=1) - np.asarray(center, np.float64)
+    cen = np.asarray(v, np.float64)[f].mean(axis=1) - c64
     cmap = np.full(6 * n * n, -1, np.int64)
     cmap[cube_cell(cen, n)] = slot_of[np.arange(len(f))]
     empty = np.flatnonzero(cmap < 0)
@@ -394,7 +419,8 @@ def surface_walk_data(v: np.ndarray, f: np.ndarray, tri_order: np.ndarray, cente
         step = max(1, (1 << 22) // len(f))  # cells per block: 4M dot products at a time
         for k in range(0, len(empty), step):
             cmap[empty[k:k + step]] = slot_of[np.argmax(w[k:k + step] @ cu.T, axis=1)]
-    return adj.astype(np.int32), n, cmap.astype(np.int32)
+    return {"adj": adj.astype(np.int32), "cone": cone.astype(np.float32), "plane": plane, "n": n,
+            "cmap": cmap.astype(np.int32)}
 
 
 def convexity_cached(v: np.ndarray, f: np.ndarray) -> int:
@@ -443,6 +469,8 @@ class SceneAccel:
     inst_ball: np.ndarray  # (k, 4) float32 :func:`bounding_balls` center (instance space), r_out
     inst_r_in: np.ndarray  # (k,) float32 :func:`bounding_balls` r_in (0: none)
     tri_adj: np.ndarray  # (m, 3) int32 :func:`surface_walk_data` neighbour slots (global; 0 where none)
+    tri_cone: np.ndarray  # (m, 3, 3) float32 :func:`surface_walk_data` cone normals (0 where none)
+    tri_plane: np.ndarray  # (m, 4) float32 :func:`surface_walk_data` face planes (0 where none)
     cmap: np.ndarray  # int32 all cube maps of start slots (global), concatenated
     inst_cmap0: np.ndarray  # (k,) int32 first cell of the instance's cube map; -1: no surface walk
     inst_cmap_n: np.ndarray  # (k,) int32 its cells per face edge
@@ -451,7 +479,7 @@ class SceneAccel:
         """The :class:`wpt.traverse.Accel` struct with the arrays on ``device``."""
         import warp as wp
 
-        from wpt.traverse import Accel, Inst, Node, Tri
+        from wpt.traverse import Accel, Inst, Node, Tri, Walk
 
         def records(dtype, n, fields):
             # a structured numpy array with the struct's layout, viewed as raw bytes
@@ -466,7 +494,9 @@ class SceneAccel:
             "lox": lo[:, 0], "loy": lo[:, 1], "loz": lo[:, 2], "hix": hi[:, 0], "hiy": hi[:, 1], "hiz": hi[:, 2],
             "child": self.node_child})
         a.tris = records(Tri, len(self.tri_a), {"a": self.tri_a, "b": self.tri_b, "c": self.tri_c, "face": self.tri_face})
-        a.adj = wp.array(np.ascontiguousarray(self.tri_adj, np.int32), dtype=wp.vec3i, device=device)
+        a.walk = records(Walk, len(self.tri_a), {
+            "e0": self.tri_cone[:, 0], "e1": self.tri_cone[:, 1], "e2": self.tri_cone[:, 2], "plane": self.tri_plane,
+            "adj": self.tri_adj})
         a.cmap = wp.array(np.ascontiguousarray(self.cmap, np.int32), dtype=wp.int32, device=device)
         a.insts = records(Inst, len(self.inst_node0), {
             "lo": self.inst_lo, "hi": self.inst_hi, "offset": self.inst_offset,
@@ -530,13 +560,17 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None, convex
         n_tris += len(b.tri_order)
     # closed convex meshes: triangle neighbours and a cube map of start triangles for walks
     walks = []
-    for (local, f), (c, r_out, r_in), first, part in zip(blas_keys, balls, tri0, tri_parts):
+    for (local, f), (c, r_out, r_in), k, first, part in zip(blas_keys, balls, conv, tri0, tri_parts):
+        m = len(part[1])
         if r_in > 0:
-            adj, n, cm = surface_walk_data(local, f, part[1], c)
-            walks.append((adj + first, n, cm + first))
+            w = surface_walk_data(local, f, part[1], c, k)
+            w["adj"] = w["adj"] + first
+            w["cmap"] = w["cmap"] + first
         else:
-            walks.append((np.zeros((len(part[1]), 3), np.int32), 0, np.zeros(0, np.int32)))
-    cmap0 = np.cumsum([0] + [len(w[2]) for w in walks])[:-1]
+            w = {"adj": np.zeros((m, 3), np.int32), "cone": np.zeros((m, 3, 3), np.float32),
+                 "plane": np.zeros((m, 4), np.float32), "n": 0, "cmap": np.zeros(0, np.int32)}
+        walks.append(w)
+    cmap0 = np.cumsum([0] + [len(w["cmap"]) for w in walks])[:-1]
 
     face0 = np.concatenate([[0], np.cumsum([len(f) for _, f in meshes])])[:-1]
     inst_lo = np.asarray([np.asarray(v, float).min(axis=0) for v, _ in meshes]).reshape(-1, 3)
@@ -569,10 +603,12 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None, convex
         inst_convex=np.asarray([conv[blas_of[i]] for i in perm], np.int32),
         inst_ball=np.asarray([[*balls[blas_of[i]][0], balls[blas_of[i]][1]] for i in perm], np.float32).reshape(-1, 4),
         inst_r_in=np.asarray([balls[blas_of[i]][2] for i in perm], np.float32),
-        tri_adj=np.concatenate([w[0] for w in walks] + [np.zeros((0, 3), np.int32)]).astype(np.int32),
-        cmap=np.concatenate([w[2] for w in walks] + [np.zeros(0, np.int32)]).astype(np.int32),
-        inst_cmap0=np.asarray([cmap0[blas_of[i]] if walks[blas_of[i]][1] else -1 for i in perm], np.int32),
-        inst_cmap_n=np.asarray([walks[blas_of[i]][1] for i in perm], np.int32),
+        tri_adj=np.concatenate([w["adj"] for w in walks] + [np.zeros((0, 3), np.int32)]).astype(np.int32),
+        tri_cone=np.concatenate([w["cone"] for w in walks] + [np.zeros((0, 3, 3), np.float32)]).astype(np.float32),
+        tri_plane=np.concatenate([w["plane"] for w in walks] + [np.zeros((0, 4), np.float32)]).astype(np.float32),
+        cmap=np.concatenate([w["cmap"] for w in walks] + [np.zeros(0, np.int32)]).astype(np.int32),
+        inst_cmap0=np.asarray([cmap0[blas_of[i]] if walks[blas_of[i]]["n"] else -1 for i in perm], np.int32),
+        inst_cmap_n=np.asarray([walks[blas_of[i]]["n"] for i in perm], np.int32),
     )
 
 

@@ -81,12 +81,26 @@ class Inst:
 
 
 @wp.struct
+class Walk:
+    """A triangle slot's surface-walk record (closed convex meshes; wpt.accel.surface_walk_data):
+    the unit normals of the planes through the inner ball's center and the edges opposite a,
+    b and c, pointing into the triangle's cone of directions; its face plane (outward unit
+    normal, offset); the slots across those edges. 64 bytes: one cache line per step."""
+
+    e0: wp.vec3
+    e1: wp.vec3
+    e2: wp.vec3
+    plane: wp.vec4
+    adj: wp.vec3i
+
+
+@wp.struct
 class Accel:
     """Device arrays of a :class:`wpt.accel.SceneAccel`."""
 
     nodes: wp.array(dtype=Node)
     tris: wp.array(dtype=Tri)
-    adj: wp.array(dtype=wp.vec3i)  # per triangle slot: the slots across its edges (closed convex meshes)
+    walk: wp.array(dtype=Walk)  # per triangle slot (closed convex meshes)
     cmap: wp.array(dtype=wp.int32)  # cube maps of surface-walk start slots
     insts: wp.array(dtype=Inst)
     n_inst: int
@@ -339,39 +353,56 @@ def _surface_walk(acc: Accel, r: Ray, ol: wp.vec3, s0: int, outward: bool, tmax:
             return WALK_HIT, t, s, u, v
         # step across the edge the ray passes farthest beyond
         if eu <= ev and eu <= ew:
-            s = acc.adj[s][0]
+            s = acc.walk[s].adj[0]
         elif ev <= ew:
-            s = acc.adj[s][1]
+            s = acc.walk[s].adj[1]
         else:
-            s = acc.adj[s][2]
+            s = acc.walk[s].adj[2]
     return WALK_GIVE_UP, 0.0, -1, 0.0, 0.0
 
 
-@wp.func(inline=False)
+@wp.func(inline=True)
 def _leaves_convex(acc: Accel, j: int, ol: wp.vec3, d: wp.vec3):
-    """Whether a ray from inside instance ``j``'s outer ball (a closed convex mesh with a cube
-    map) provably misses it: its origin ``ol`` lies in front of the plane of a face (found by
-    a surface walk from the ball center toward the origin) and its direction does not point
-    back behind that plane. The whole mesh lies behind every face plane
-    (wpt.accel.convexity), so such a ray never meets it -- the renderer's skip of the mesh a
-    ray leaves (:func:`skip_after`), found from the ray alone. The origin must clear the plane
-    by 1e-6 of its coordinates' size (float32 rounding of the origin and the vertices)."""
+    """Whether a ray from ``ol`` (in instance ``j``'s space; a closed convex mesh with a cube
+    map) provably misses the mesh: its origin lies in front of the plane of one of the mesh's
+    faces and its direction does not point back behind that plane. The whole mesh lies behind
+    every face plane (wpt.accel.convexity), so such a ray never meets it -- the renderer's skip
+    of the mesh a ray leaves (:func:`skip_after`), found from the ray alone.
+
+    The face: a walk over the triangles' cones of directions seen from the ball center
+    (:class:`Walk`) from the cube-map start toward the origin's direction, which tests each
+    triangle's plane on the way and stops at the triangle whose cone holds that direction
+    (float32 dot products: the walk only picks faces, the plane test decides). The origin must
+    clear the plane by 4e-6 of the size of its, the center's and the ball's coordinates, about
+    four times the sum of what float32 rounding can move it by: the mesh's vertices (6e-8 of
+    their size each; the mesh is convex to 1e-9 in float64), the stored unit normal (6e-8 over
+    the body and over the ray's way to the far side of the outer ball, within 4.5 sizes), the
+    offset and the dot products (2e-7), and the watertight test's shear."""
     ball = acc.insts[j].ball
-    c = wp.vec3(ball[0], ball[1], ball[2])
-    w = ol - c
-    ww = wp.dot(w, w)
-    if ww > ball[3] * ball[3] or ww == 0.0:
+    w = ol - wp.vec3(ball[0], ball[1], ball[2])
+    if wp.dot(w, w) == 0.0:
         return False
-    outward = acc.insts[j].convex == CONVEX_OUT
-    res, tw, sw, uw, vw = _surface_walk(acc, make_ray(c, w), c, _walk_start(acc, j, ol), not outward, BIG)
-    if res != WALK_HIT:
-        return False
-    tr = acc.tris[sw]
-    nrm = wp.cross(tr.b - tr.a, tr.c - tr.a)
-    if not outward:
-        nrm = -nrm
-    size = wp.max(wp.max(wp.abs(ol[0]), wp.abs(ol[1])), wp.max(wp.abs(ol[2]), wp.abs(ball[3])))
-    return wp.dot(ol - tr.a, nrm) > 1.0e-6 * size * wp.length(nrm) and wp.dot(d, nrm) >= 0.0
+    size = wp.max(wp.max(wp.max(wp.abs(ol[0]), wp.abs(ol[1])), wp.max(wp.abs(ol[2]), ball[3])),
+                  wp.max(wp.abs(ball[0]), wp.max(wp.abs(ball[1]), wp.abs(ball[2]))))
+    margin = 4.0e-6 * size
+    s = _walk_start(acc, j, ol)
+    for _step in range(WALK_STEPS):
+        rec = acc.walk[s]
+        nrm = wp.vec3(rec.plane[0], rec.plane[1], rec.plane[2])
+        if wp.dot(nrm, ol) - rec.plane[3] > margin and wp.dot(d, nrm) >= 0.0:
+            return True
+        c0 = wp.dot(w, rec.e0)
+        c1 = wp.dot(w, rec.e1)
+        c2 = wp.dot(w, rec.e2)
+        if c0 >= 0.0 and c1 >= 0.0 and c2 >= 0.0:
+            return False  # the origin's own face does not let it go
+        if c0 <= c1 and c0 <= c2:
+            s = rec.adj[0]
+        elif c1 <= c2:
+            s = rec.adj[1]
+        else:
+            s = rec.adj[2]
+    return False
 
 
 @wp.func

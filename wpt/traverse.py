@@ -115,6 +115,21 @@ def _safe_inv(x: float):
 
 
 @wp.func(inline=True)
+def _min4(a: wp.vec4, b: wp.vec4):
+    """Lane-wise minimum without wp.min's NaN handling (one minps; the box tests' operands are
+    finite: _safe_inv keeps reciprocals finite)."""
+    return wp.vec4(wp.where(a[0] < b[0], a[0], b[0]), wp.where(a[1] < b[1], a[1], b[1]),
+                   wp.where(a[2] < b[2], a[2], b[2]), wp.where(a[3] < b[3], a[3], b[3]))
+
+
+@wp.func(inline=True)
+def _max4(a: wp.vec4, b: wp.vec4):
+    """Lane-wise maximum, as :func:`_min4`."""
+    return wp.vec4(wp.where(a[0] > b[0], a[0], b[0]), wp.where(a[1] > b[1], a[1], b[1]),
+                   wp.where(a[2] > b[2], a[2], b[2]), wp.where(a[3] > b[3], a[3], b[3]))
+
+
+@wp.func(inline=True)
 def _box4(nodes: wp.array(dtype=Node), i: int, inv: wp.vec3, oi: wp.vec3, tmax: float):
     """Entry and exit distances (tn, tf) of the ray into a wide node's four child boxes; child k
     is hit where tn[k] <= tf[k]. ``oi`` is origin * inv (precomputed), so each plane costs one
@@ -129,11 +144,11 @@ def _box4(nodes: wp.array(dtype=Node), i: int, inv: wp.vec3, oi: wp.vec3, tmax: 
     tfy = wp.where(py, nodes[i].hiy, nodes[i].loy) * inv[1] - wp.vec4(oi[1])
     tnz = wp.where(pz, nodes[i].loz, nodes[i].hiz) * inv[2] - wp.vec4(oi[2])
     tfz = wp.where(pz, nodes[i].hiz, nodes[i].loz) * inv[2] - wp.vec4(oi[2])
-    tn = wp.max(wp.max(tnx, tny), wp.max(tnz, wp.vec4(0.0)))
-    tf = wp.min(wp.min(tfx, tfy), tfz)
+    tn = _max4(_max4(tnx, tny), _max4(tnz, wp.vec4(0.0)))
+    tf = _min4(_min4(tfx, tfy), tfz)
     # robust: widen the interval (Ize 2013's 2 gamma_3, plus the rounding of the precomputed
     # origin term) so rounding never drops a box the ray touches
-    tf = wp.min(tf * 1.0000004 + tn * 1.0e-6, wp.vec4(tmax))
+    tf = _min4(tf * 1.0000004 + tn * 1.0e-6, wp.vec4(tmax))
     return tn, tf
 
 
@@ -618,11 +633,11 @@ def _box4_interval(nodes: wp.array(dtype=Node), i: int, o: wp.vec3, pos: wp.vec3
     fz = wp.where(pz, nodes[i].hiz, nodes[i].loz) - wp.vec4(o[2])
     # a plane's distance is linear in the reciprocal direction: its extremes over the packet
     # are at the interval's ends
-    tn = wp.max(wp.max(wp.min(nx * imin[0], nx * imax[0]), wp.min(ny * imin[1], ny * imax[1])),
-                wp.max(wp.min(nz * imin[2], nz * imax[2]), wp.vec4(0.0)))
-    tf = wp.min(wp.min(wp.max(fx * imin[0], fx * imax[0]), wp.max(fy * imin[1], fy * imax[1])),
-                wp.max(fz * imin[2], fz * imax[2]))
-    tf = wp.min(tf * 1.0000004 + tn * 1.0e-6, wp.vec4(tmax))
+    tn = _max4(_max4(_min4(nx * imin[0], nx * imax[0]), _min4(ny * imin[1], ny * imax[1])),
+               _max4(_min4(nz * imin[2], nz * imax[2]), wp.vec4(0.0)))
+    tf = _min4(_min4(_max4(fx * imin[0], fx * imax[0]), _max4(fy * imin[1], fy * imax[1])),
+               _max4(fz * imin[2], fz * imax[2]))
+    tf = _min4(tf * 1.0000004 + tn * 1.0e-6, wp.vec4(tmax))
     return tn, tf
 
 

@@ -237,8 +237,9 @@ def test_skipping_a_convex_instance_changes_no_hit():
     in random directions: skipping the instance skip_after names gives the same hit and the
     same occlusion as tracing everything, on a sphere, an inward-wound sphere, an open cap, a
     torus (not convex: never skipped) and a plane; on the closed convex meshes the traversal's
-    own _leaves_convex makes exactly the same choice from the ray alone, also where the origin
-    (offset from a vertex) lies outside the mesh's outer ball."""
+    own _leaves_convex makes the same choice from the ray alone, exactly for origins off a
+    face's interior, and on all but 1% of origins offset from a vertex (outside the mesh's outer
+    ball; there it may miss a skip, never make a wrong one)."""
     _warp.init()
     rng = np.random.default_rng(7)
     ms, meshes, acc_data, acc, which = _convex_scene()
@@ -256,8 +257,8 @@ def test_skipping_a_convex_instance_changes_no_hit():
         d /= np.linalg.norm(d, axis=1, keepdims=True)
         side = np.sign(np.sum(d * nf, axis=1))  # leave on the side the direction points to
         o = p + 1e-4 * side[:, None] * nf
-        rows.append((np.full(k, which[i]), o, nf, d))
-    inst, o, nf, d = (np.concatenate(x) for x in zip(*rows))
+        rows.append((np.full(k, which[i]), o, nf, d, np.arange(k) < k // 8))
+    inst, o, nf, d, at_vertex = (np.concatenate(x) for x in zip(*rows))
     n = len(o)
     f32 = lambda x: wp.array(np.ascontiguousarray(x, np.float32), dtype=wp.vec3)  # noqa: E731
     outs = [wp.zeros(n, dtype=float), wp.zeros(n, dtype=float)] + [wp.zeros(n, dtype=int) for _ in range(4)]
@@ -269,7 +270,10 @@ def test_skipping_a_convex_instance_changes_no_hit():
     walkable = leaves >= 0
     names = list(ms)
     assert np.array_equal(np.unique(inst[walkable]), np.sort([which[names.index(c)] for c in CLOSED_CONVEX]))
-    assert np.array_equal(leaves[walkable] == 1, skipped[walkable] == 1)
+    assert not np.any(walkable & (leaves == 1) & (skipped == 0))  # never a skip that is not one
+    agree = (leaves == 1) == (skipped == 1)
+    assert agree[walkable & ~at_vertex].all()
+    assert agree[walkable & at_vertex].mean() > 0.99  # off a vertex the walk may stop at another face
     assert not np.any((leaves == 1) & (j_all == inst))
     for i, name in enumerate(names):
         sel = inst == which[i]
@@ -426,7 +430,8 @@ def _cells(w: wp.array(dtype=wp.vec3), n: int, out: wp.array(dtype=int)):
 
 def test_surface_walk_data():
     """Neighbours are mutual and share an edge; the kernel's cube-map cells are numpy's (also on
-    axis ties and cell borders); every cell starts at a triangle near it. The cones hold their
+    axis ties and cell borders); every cell starts at the triangle whose cone holds the cell's
+    center direction. The cones hold their
     triangle (its vertices on two of their planes, its centroid inside) and tile the directions
     (each random direction in one cone, up to float32 rounding); the face planes face out of the
     body, hold their face and have the whole mesh behind them, whichever way it is wound."""
@@ -439,7 +444,7 @@ def test_surface_walk_data():
     c = np.array([0.3, -0.2, 0.1], np.float32)
     wd = surface_walk_data(v, f, order, c, CONVEX_OUT)
     adj, n, cmap, cone = wd["adj"], wd["n"], wd["cmap"], wd["cone"]
-    assert n == 11 and len(cmap) == 6 * n * n
+    assert n == 21 and len(cmap) == 6 * n * n  # about two cells per triangle
     fs = f[order]
     for k in range(3):
         nb = adj[:, k]
@@ -463,7 +468,8 @@ def test_surface_walk_data():
     mid[cell, (face // 2 + 1) % 3] = (iu + 0.5) * 2 / n - 1
     mid[cell, (face // 2 + 2) % 3] = (iv + 0.5) * 2 / n - 1
     mid /= np.linalg.norm(mid, axis=1, keepdims=True)
-    assert np.degrees(np.arccos(np.clip(np.sum(cen * mid, axis=1), -1, 1))).max() < 10.0  # cells ~6 degrees wide
+    assert np.degrees(np.arccos(np.clip(np.sum(cen * mid, axis=1), -1, 1))).max() < 10.0  # cells ~3 degrees wide
+    assert np.all(np.einsum("ckj,cj->ck", cone[cmap], mid) >= -1e-6)  # the cell's center lies in its start's cone
     # cones
     tri = v[fs] - c  # (m, 3 vertices, 3)
     assert np.allclose(np.linalg.norm(cone, axis=2), 1.0, atol=1e-6)

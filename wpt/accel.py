@@ -380,8 +380,9 @@ def surface_walk_data(v: np.ndarray, f: np.ndarray, tri_order: np.ndarray, cente
       rounded up). The body lies behind every face plane up to that normal's rounding;
       wpt.traverse._leaves_convex adds a margin for it;
     - ``cmap``: a cube map of n x n cells per face (:func:`cube_cell`, directions from
-      ``center``) holding, per cell, a triangle whose centroid's direction is in or next to
-      it: where a surface walk (wpt.traverse._surface_walk, _leaves_convex) starts."""
+      ``center``; about two cells per triangle) holding, per cell, the triangle whose cone
+      holds the cell's center direction: where a surface walk (wpt.traverse._surface_walk,
+      _leaves_convex) starts."""
     f = np.asarray(f, np.int64).reshape(-1, 3)
     a, b = _edge_pairs(f)
     nb = np.empty((len(f), 3), np.int64)
@@ -402,23 +403,30 @@ def surface_walk_data(v: np.ndarray, f: np.ndarray, tri_order: np.ndarray, cente
     nrm = (nrm / np.linalg.norm(nrm, axis=1, keepdims=True)).astype(np.float32)
     off = np.einsum("ikj,ij->ik", vtx, nrm.astype(np.float64)).max(axis=1)
     plane = np.concatenate([nrm, np.nextafter(off.astype(np.float32), np.float32(np.inf))[:, None]], axis=1)
-    n = int(np.clip(np.ceil(np.sqrt(len(f) / 12.0)), 1, 64))  # about two triangles per cell
+    # the cube map: about two cells per triangle; each cell starts at the triangle whose cone
+    # holds the cell's center direction, found by the walk itself from the nearest cell (in
+    # storage order) that holds a triangle's centroid
+    n = int(np.clip(np.ceil(np.sqrt(len(f) / 3.0)), 1, 128))
     cen = np.asarray(v, np.float64)[f].mean(axis=1) - c64
     cmap = np.full(6 * n * n, -1, np.int64)
     cmap[cube_cell(cen, n)] = slot_of[np.arange(len(f))]
-    empty = np.flatnonzero(cmap < 0)
-    if len(empty):  # the nearest centroid direction to the cell's center
-        face, rest = empty // (n * n), empty % (n * n)
-        axis = face // 2
-        w = np.zeros((len(empty), 3))
-        w[np.arange(len(empty)), axis] = np.where(face % 2, -1.0, 1.0)
-        w[np.arange(len(empty)), (axis + 1) % 3] = ((rest // n) + 0.5) * 2.0 / n - 1.0
-        w[np.arange(len(empty)), (axis + 2) % 3] = ((rest % n) + 0.5) * 2.0 / n - 1.0
-        w /= np.linalg.norm(w, axis=1, keepdims=True)
-        cu = cen / np.linalg.norm(cen, axis=1, keepdims=True)
-        step = max(1, (1 << 22) // len(f))  # cells per block: 4M dot products at a time
-        for k in range(0, len(empty), step):
-            cmap[empty[k:k + step]] = slot_of[np.argmax(w[k:k + step] @ cu.T, axis=1)]
+    filled = cmap >= 0
+    last = np.maximum.accumulate(np.where(filled, np.arange(len(cmap)), -1))
+    cmap = cmap[np.where(last >= 0, last, np.argmax(filled))]
+    cell = np.arange(6 * n * n)
+    face, iu, iv = cell // (n * n), (cell // n) % n, cell % n
+    mid = np.zeros((len(cell), 3))
+    mid[cell, face // 2] = np.where(face % 2, -1.0, 1.0)
+    mid[cell, (face // 2 + 1) % 3] = (iu + 0.5) * 2.0 / n - 1.0
+    mid[cell, (face // 2 + 2) % 3] = (iv + 0.5) * 2.0 / n - 1.0
+    todo = np.arange(len(cell))
+    for _ in range(4 * n + 64):  # a walk of a few steps per cell (a tie may cycle: any start will do)
+        dots = np.einsum("ckj,cj->ck", cone[cmap[todo]], mid[todo])
+        out = ~np.all(dots >= 0, axis=1)
+        todo, k = todo[out], np.argmin(dots[out], axis=1)
+        if len(todo) == 0:
+            break
+        cmap[todo] = adj[cmap[todo], k]
     return {"adj": adj.astype(np.int32), "cone": cone.astype(np.float32), "plane": plane, "n": n,
             "cmap": cmap.astype(np.int32)}
 

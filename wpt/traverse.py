@@ -386,8 +386,10 @@ def _leaves_convex(acc: Accel, j: int, ol: wp.vec3, d: wp.vec3):
 
     The face: a walk over the triangles' cones of directions seen from the ball center
     (:class:`Walk`) from the cube-map start toward the origin's direction, which tests each
-    triangle's plane on the way and stops at the triangle whose cone holds that direction
-    (float32 dot products: the walk only picks faces, the plane test decides). The origin must
+    triangle's plane on the way and stops at the triangle whose cone holds that direction,
+    after testing its three neighbours' planes too (float32 dot products: the walk only picks
+    faces, the plane test decides). False means "not shown": an origin just off a vertex may be
+    in front of a face the walk never visits, and the caller walks the BVH. The origin must
     clear the plane by 4e-6 of the size of its, the center's and the ball's coordinates, about
     four times the sum of what float32 rounding can move it by: the mesh's vertices (6e-8 of
     their size each; the mesh is convex to 1e-9 in float64), the stored unit normal (6e-8 over
@@ -410,7 +412,14 @@ def _leaves_convex(acc: Accel, j: int, ol: wp.vec3, d: wp.vec3):
         c1 = wp.dot(w, rec.e1)
         c2 = wp.dot(w, rec.e2)
         if c0 >= 0.0 and c1 >= 0.0 and c2 >= 0.0:
-            return False  # the origin's own face does not let it go
+            # the origin's direction lies in this cone, but the origin may lie in front of a
+            # neighbouring face only (just off an edge of it)
+            for k in range(3):
+                nb = acc.walk[rec.adj[k]].plane
+                nn = wp.vec3(nb[0], nb[1], nb[2])
+                if wp.dot(nn, ol) - nb[3] > margin and wp.dot(d, nn) >= 0.0:
+                    return True
+            return False
         if c0 <= c1 and c0 <= c2:
             s = rec.adj[0]
         elif c1 <= c2:

@@ -27,7 +27,7 @@ from wpt import _warp
 from wpt import scene as S
 from wpt.accel import build_cached
 from wpt.geometry import camera_rays
-from wpt.traverse import NOT_TRACED, PACKET, Accel, _vecp, any_hit, closest_hit, closest_hit_packet
+from wpt.traverse import NOT_TRACED, PACKET, Accel, _vecp, any_hit, closest_hit, closest_hit_packet, insts_of, tris_of
 
 
 @wp.kernel(enable_backward=False)
@@ -62,7 +62,7 @@ def wpt_packet(acc: Accel, o: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp.vec3
         else:
             jj = wp.max(j[k], 0)
             ss = wp.max(s[k], 0)
-            face[i] = wp.where(t[k] >= 0.0, acc.insts[jj].face0 + acc.tris[ss].face, -1)
+            face[i] = wp.where(t[k] >= 0.0, insts_of(acc)[jj].face0 + tris_of(acc)[ss].face, -1)
             tt[i] = wp.where(t[k] >= 0.0, t[k], 1.0e30)
 
 

@@ -21,7 +21,7 @@ from wpt.accel import (CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, bounding
                        surface_walk_data)
 from wpt.traverse import (BALL_CROSSES, BALL_MISS, NOT_TRACED, PACKET, WALK_HIT, Accel, _ball_test, _cube_cell,
                           _leaves_convex, _surface_walk, _vecp, _walk_start, any_hit, any_hit_skip, closest_hit,
-                          closest_hit_packet, closest_hit_slot, make_ray, skip_after)
+                          closest_hit_packet, closest_hit_slot, insts_of, make_ray, skip_after)
 
 
 @wp.kernel(enable_backward=False)
@@ -179,8 +179,8 @@ def _leave(acc: Accel, inst: wp.array(dtype=int), o: wp.array(dtype=wp.vec3), n:
            j_all: wp.array(dtype=int)):
     i = wp.tid()
     leaves[i] = -1
-    if acc.insts[inst[i]].cmap0 >= 0:
-        leaves[i] = wp.where(_leaves_convex(acc, inst[i], o[i] - acc.insts[inst[i]].offset, d[i]), 1, 0)
+    if insts_of(acc)[inst[i]].cmap0 >= 0:
+        leaves[i] = wp.where(_leaves_convex(acc, inst[i], o[i] - insts_of(acc)[inst[i]].offset, d[i]), 1, 0)
     sk = skip_after(acc, inst[i], n[i], d[i])
     h, t, j, s, u, v = closest_hit_slot(acc, o[i], d[i], 1.0e30, sk)
     h2, t2, j2, s2, u2, v2 = closest_hit_slot(acc, o[i], d[i], 1.0e30, -1)
@@ -312,14 +312,14 @@ def _balls(acc: Accel, inst: wp.array(dtype=int), o: wp.array(dtype=wp.vec3), d:
            whole: wp.uint64):
     i = wp.tid()
     j = inst[i]
-    ol = o[i] - acc.insts[j].offset
-    vd, ti = _ball_test(ol, d[i], acc.insts[j].ball, acc.insts[j].r_in, tmax[i])
+    ol = o[i] - insts_of(acc)[j].offset
+    vd, ti = _ball_test(ol, d[i], insts_of(acc)[j].ball, insts_of(acc)[j].r_in, tmax[i])
     verdict[i] = vd
     t_in[i] = ti
     walk[i] = -1
-    if vd == BALL_CROSSES and acc.insts[j].cmap0 >= 0:
+    if vd == BALL_CROSSES and insts_of(acc)[j].cmap0 >= 0:
         s0 = _walk_start(acc, j, ol + d[i] * ti)
-        outward = acc.insts[j].convex == CONVEX_OUT
+        outward = insts_of(acc)[j].convex == CONVEX_OUT
         res, tw, sw, uw, vw = _surface_walk(acc, make_ray(o[i], d[i]), ol, s0, outward, 1.0e30)
         walk[i] = res
         t_walk[i] = tw

@@ -23,6 +23,7 @@ The Warp functions that traverse it live in :mod:`wpt.traverse`; :func:`build` r
 from __future__ import annotations
 
 import time
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -498,21 +499,30 @@ class SceneAccel:
 
         a = Accel()
         lo, hi = self.node_lo, self.node_hi
-        a.nodes = records(Node, len(self.node_child), {
-            "lox": lo[:, 0], "loy": lo[:, 1], "loz": lo[:, 2], "hix": hi[:, 0], "hiy": hi[:, 1], "hiz": hi[:, 2],
-            "child": self.node_child})
-        a.tris = records(Tri, len(self.tri_a), {"a": self.tri_a, "b": self.tri_b, "c": self.tri_c, "face": self.tri_face})
-        a.walk = records(Walk, len(self.tri_a), {
-            "e0": self.tri_cone[:, 0], "e1": self.tri_cone[:, 1], "e2": self.tri_cone[:, 2], "plane": self.tri_plane,
-            "adj": self.tri_adj})
-        a.cmap = wp.array(np.ascontiguousarray(self.cmap, np.int32), dtype=wp.int32, device=device)
-        a.insts = records(Inst, len(self.inst_node0), {
-            "lo": self.inst_lo, "hi": self.inst_hi, "offset": self.inst_offset,
-            "node0": self.inst_node0, "tri0": self.inst_tri0, "face0": self.inst_face0, "convex": self.inst_convex,
-            "ball": self.inst_ball, "r_in": self.inst_r_in, "cmap0": self.inst_cmap0, "cmap_n": self.inst_cmap_n})
-        a.n_inst = len(self.inst_node0)
+        arrays = {
+            "nodes": records(Node, len(self.node_child), {
+                "lox": lo[:, 0], "loy": lo[:, 1], "loz": lo[:, 2], "hix": hi[:, 0], "hiy": hi[:, 1], "hiz": hi[:, 2],
+                "child": self.node_child}),
+            "tris": records(Tri, len(self.tri_a), {"a": self.tri_a, "b": self.tri_b, "c": self.tri_c,
+                                                   "face": self.tri_face}),
+            "walks": records(Walk, len(self.tri_a), {
+                "e0": self.tri_cone[:, 0], "e1": self.tri_cone[:, 1], "e2": self.tri_cone[:, 2],
+                "plane": self.tri_plane, "adj": self.tri_adj}),
+            "cmap": wp.array(np.ascontiguousarray(self.cmap, np.int32), dtype=wp.int32, device=device),
+            "insts": records(Inst, len(self.inst_node0), {
+                "lo": self.inst_lo, "hi": self.inst_hi, "offset": self.inst_offset,
+                "node0": self.inst_node0, "tri0": self.inst_tri0, "face0": self.inst_face0,
+                "convex": self.inst_convex, "ball": self.inst_ball, "r_in": self.inst_r_in,
+                "cmap0": self.inst_cmap0, "cmap_n": self.inst_cmap_n}),
+        }
+        a.nodes, a.n_nodes = arrays["nodes"].ptr or 0, len(arrays["nodes"])
+        a.tris, a.n_tris = arrays["tris"].ptr or 0, len(arrays["tris"])
+        a.walks, a.n_walks = arrays["walks"].ptr or 0, len(arrays["walks"])
+        a.cmap, a.n_cmap = arrays["cmap"].ptr or 0, len(arrays["cmap"])
+        a.insts, a.n_inst = arrays["insts"].ptr or 0, len(arrays["insts"])
         a.tlas_node0 = int(self.tlas_node0)
-        self._keep = a  # the arrays must outlive the struct's use
+        # the struct holds addresses only: the arrays stay alive as long as it does
+        weakref.finalize(a, arrays.clear)
         return a
 
 

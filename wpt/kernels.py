@@ -28,7 +28,7 @@ import warp as wp
 from wpt import _warp
 from wpt.bsdf import make_bsdf
 from wpt.traverse import (NOT_TRACED, PACKET, Accel, _vecp, _vecpi, any_hit_skip, closest_hit_packet, closest_hit_slot,
-                          skip_after)
+                          skip_after, tris_of)
 from wpt.shading import INV_PI, cosine_hemisphere_pdf, onb_from_normal, sample_cosine_hemisphere, to_local, to_world
 
 _vecpu = wp.types.vector(length=PACKET, dtype=wp.uint32)  # the random states of a packet's samples
@@ -79,7 +79,7 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
         if wp.static(own_accel):
             m = face_mat[inst]
             if m < 0:
-                m -= acc.tris[face].face  # a light mesh's faces are consecutive emitters
+                m -= tris_of(acc)[face].face  # a light mesh's faces are consecutive emitters
             return m
         else:
             return face_mat[face]

@@ -96,15 +96,54 @@ class Walk:
 
 @wp.struct
 class Accel:
-    """Device arrays of a :class:`wpt.accel.SceneAccel`."""
+    """A :class:`wpt.accel.SceneAccel` on a device: the addresses and lengths of its arrays
+    (:func:`nodes_of`, :func:`tris_of`, :func:`walks_of`, :func:`cmap_of`, :func:`insts_of`
+    view them), 64 bytes. Warp functions take structs by value, and a struct of five
+    ``wp.array`` fields (288 bytes) was copied with ``rep movsb`` at every non-inlined call, whose
+    first reads then waited on the copy: 1.08-1.2x on every ray batch. The arrays live as long as
+    the struct instance (:meth:`wpt.accel.SceneAccel.upload`)."""
 
-    nodes: wp.array(dtype=Node)
-    tris: wp.array(dtype=Tri)
-    walk: wp.array(dtype=Walk)  # per triangle slot (closed convex meshes)
-    cmap: wp.array(dtype=wp.int32)  # cube maps of surface-walk start slots
-    insts: wp.array(dtype=Inst)
+    nodes: wp.uint64
+    tris: wp.uint64
+    walks: wp.uint64
+    cmap: wp.uint64
+    insts: wp.uint64
+    n_nodes: int
+    n_tris: int
+    n_walks: int
+    n_cmap: int
     n_inst: int
     tlas_node0: int
+
+
+@wp.func(inline=True)
+def nodes_of(acc: Accel):
+    """The wide BVH nodes (:class:`Node`; all bottom levels, then the top level)."""
+    return wp.array(ptr=acc.nodes, shape=(acc.n_nodes,), dtype=Node)
+
+
+@wp.func(inline=True)
+def tris_of(acc: Accel):
+    """The triangles by slot (:class:`Tri`; all bottom levels, in leaf order)."""
+    return wp.array(ptr=acc.tris, shape=(acc.n_tris,), dtype=Tri)
+
+
+@wp.func(inline=True)
+def walks_of(acc: Accel):
+    """The surface-walk records by slot (:class:`Walk`; zeros outside closed convex meshes)."""
+    return wp.array(ptr=acc.walks, shape=(acc.n_walks,), dtype=Walk)
+
+
+@wp.func(inline=True)
+def cmap_of(acc: Accel):
+    """The cube maps of surface-walk start slots, concatenated."""
+    return wp.array(ptr=acc.cmap, shape=(acc.n_cmap,), dtype=wp.int32)
+
+
+@wp.func(inline=True)
+def insts_of(acc: Accel):
+    """The instances (:class:`Inst`), in the top level's leaf order."""
+    return wp.array(ptr=acc.insts, shape=(acc.n_inst,), dtype=Inst)
 
 
 @wp.func(inline=True)
@@ -328,8 +367,8 @@ def _cube_cell(w: wp.vec3, n: int):
 def _walk_start(acc: Accel, j: int, p: wp.vec3):
     """The cube-map start slot of instance ``j`` for a surface walk toward point ``p`` (in the
     instance's space): the cell of p's direction from the ball center."""
-    ball = acc.insts[j].ball
-    return acc.cmap[acc.insts[j].cmap0 + _cube_cell(p - wp.vec3(ball[0], ball[1], ball[2]), acc.insts[j].cmap_n)]
+    ball = insts_of(acc)[j].ball
+    return cmap_of(acc)[insts_of(acc)[j].cmap0 + _cube_cell(p - wp.vec3(ball[0], ball[1], ball[2]), insts_of(acc)[j].cmap_n)]
 
 
 @wp.func(inline=False)
@@ -345,7 +384,7 @@ def _surface_walk(acc: Accel, r: Ray, ol: wp.vec3, s0: int, outward: bool, tmax:
     tie, or after :data:`WALK_STEPS` steps."""
     s = s0
     for _step in range(WALK_STEPS):
-        tr = acc.tris[s]
+        tr = tris_of(acc)[s]
         nd = wp.dot(wp.cross(tr.b - tr.a, tr.c - tr.a), r.d)
         if (outward and nd >= 0.0) or (not outward and nd <= 0.0):
             return WALK_GIVE_UP, 0.0, -1, 0.0, 0.0
@@ -368,11 +407,11 @@ def _surface_walk(acc: Accel, r: Ray, ol: wp.vec3, s0: int, outward: bool, tmax:
             return WALK_HIT, t, s, u, v
         # step across the edge the ray passes farthest beyond
         if eu <= ev and eu <= ew:
-            s = acc.walk[s].adj[0]
+            s = walks_of(acc)[s].adj[0]
         elif ev <= ew:
-            s = acc.walk[s].adj[1]
+            s = walks_of(acc)[s].adj[1]
         else:
-            s = acc.walk[s].adj[2]
+            s = walks_of(acc)[s].adj[2]
     return WALK_GIVE_UP, 0.0, -1, 0.0, 0.0
 
 
@@ -395,7 +434,7 @@ def _leaves_convex(acc: Accel, j: int, ol: wp.vec3, d: wp.vec3):
     their size each; the mesh is convex to 1e-9 in float64), the stored unit normal (6e-8 over
     the body and over the ray's way to the far side of the outer ball, within 4.5 sizes), the
     offset and the dot products (2e-7), and the watertight test's shear."""
-    ball = acc.insts[j].ball
+    ball = insts_of(acc)[j].ball
     w = ol - wp.vec3(ball[0], ball[1], ball[2])
     if wp.dot(w, w) == 0.0:
         return False
@@ -404,7 +443,7 @@ def _leaves_convex(acc: Accel, j: int, ol: wp.vec3, d: wp.vec3):
     margin = 4.0e-6 * size
     s = _walk_start(acc, j, ol)
     for _step in range(WALK_STEPS):
-        rec = acc.walk[s]
+        rec = walks_of(acc)[s]
         nrm = wp.vec3(rec.plane[0], rec.plane[1], rec.plane[2])
         if wp.dot(nrm, ol) - rec.plane[3] > margin and wp.dot(d, nrm) >= 0.0:
             return True
@@ -415,7 +454,7 @@ def _leaves_convex(acc: Accel, j: int, ol: wp.vec3, d: wp.vec3):
             # the origin's direction lies in this cone, but the origin may lie in front of a
             # neighbouring face only (just off an edge of it)
             for k in range(3):
-                nb = acc.walk[rec.adj[k]].plane
+                nb = walks_of(acc)[rec.adj[k]].plane
                 nn = wp.vec3(nb[0], nb[1], nb[2])
                 if wp.dot(nn, ol) - nb[3] > margin and wp.dot(d, nn) >= 0.0:
                     return True
@@ -454,7 +493,7 @@ def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: 
     while True:
         if ref >= 0:
             ni = node0 + ref
-            tn, tf = _box4(acc.nodes, ni, r.inv, oi, best_t)
+            tn, tf = _box4(nodes_of(acc), ni, r.inv, oi, best_t)
             # push the hit children, nearest on top (insertion into the new top entries;
             # any-hit queries skip the ordering)
             base = sp
@@ -467,7 +506,7 @@ def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: 
                             st[j] = st[j - 1]
                             stt[j] = stt[j - 1]
                             j -= 1
-                    st[j] = acc.nodes[ni].child[k]
+                    st[j] = nodes_of(acc)[ni].child[k]
                     stt[j] = t
                     sp += 1
             if sp > base:
@@ -487,7 +526,7 @@ def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: 
                 first = tri0 + (code >> 3)
                 for k in range(code & 7):
                     s = first + k
-                    tr = acc.tris[s]
+                    tr = tris_of(acc)[s]
                     h, t, u, v = _tri(r, ol, tr.a, tr.b, tr.c)
                     if h and t >= 0.0 and t < best_t:
                         best_t = t
@@ -509,19 +548,19 @@ def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: 
             sp -= 1
             if stt[sp] == ENTER:
                 j = st[sp]
-                ol = o - acc.insts[j].offset
-                ball, t_in = _ball_test(ol, d, acc.insts[j].ball, acc.insts[j].r_in, best_t)
+                ol = o - insts_of(acc)[j].offset
+                ball, t_in = _ball_test(ol, d, insts_of(acc)[j].ball, insts_of(acc)[j].r_in, best_t)
                 if ball == BALL_MISS:
                     ol = o
                     continue
                 if ball == BALL_CROSSES:
                     if any_hit:
                         return True, best_t, j, int(-1), 0.0, 0.0
-                    if acc.insts[j].cmap0 >= 0:
+                    if insts_of(acc)[j].cmap0 >= 0:
                         # find the entry by walking the surface from near where the ray meets
                         # the inner ball
                         res, tw, sw, uw, vw = _surface_walk(acc, r, ol, _walk_start(acc, j, ol + d * t_in),
-                                                            acc.insts[j].convex == CONVEX_OUT, best_t)
+                                                            insts_of(acc)[j].convex == CONVEX_OUT, best_t)
                         if res == WALK_HIT:
                             best_t = tw
                             best_inst = j
@@ -533,13 +572,13 @@ def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: 
                             continue
                     # the nearest hit is this instance's, before t_in: nothing farther counts
                     best_t = wp.min(best_t, t_in)
-                elif acc.insts[j].cmap0 >= 0:
+                elif insts_of(acc)[j].cmap0 >= 0:
                     if _leaves_convex(acc, j, ol, d):
                         ol = o
                         continue
                 inst = j
-                node0 = acc.insts[inst].node0
-                tri0 = acc.insts[inst].tri0
+                node0 = insts_of(acc)[inst].node0
+                tri0 = insts_of(acc)[inst].tri0
                 oi = wp.cw_mul(ol, r.inv)
                 level_sp = sp
                 ref = 0
@@ -574,15 +613,15 @@ def closest_hit(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float):
     h, t, j, s, u, v = _walk_closest(acc, o, d, tmax, -1)
     face = int(-1)
     if h:
-        face = acc.insts[j].face0 + acc.tris[s].face
+        face = insts_of(acc)[j].face0 + tris_of(acc)[s].face
     return h, t, face, u, v
 
 
 @wp.func
 def closest_hit_slot(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, skip: int):
     """(hit, t, instance, slot, u, v) of the nearest intersection in [0, tmax), not looking
-    at instance ``skip`` (-1: none): the instance (index into ``acc.insts``) and the
-    triangle's slot in ``acc.tris`` (shared by all instances of one mesh shape, so per-slot
+    at instance ``skip`` (-1: none): the instance (index into ``insts_of(acc)``) and the
+    triangle's slot in ``tris_of(acc)`` (shared by all instances of one mesh shape, so per-slot
     shading data stays small and cache-resident)."""
     return _walk_closest(acc, o, d, tmax, skip)
 
@@ -604,7 +643,7 @@ def skip_after(acc: Accel, inst: int, face_n: wp.vec3, d: wp.vec3):
     """The instance a ray leaving a surface of instance ``inst`` (geometric normal ``face_n``
     of the face it leaves, winding orientation) in direction ``d`` cannot hit again, or -1:
     see wpt.accel.convexity."""
-    c = acc.insts[inst].convex
+    c = insts_of(acc)[inst].convex
     if c == CONVEX_FLAT:
         return inst
     dn = wp.dot(d, face_n)
@@ -722,7 +761,7 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
         while True:
             if ref >= 0:
                 ni = node0 + ref
-                tn, tf = _box4_interval(acc.nodes, ni, ol, pos, imin, imax, worst)
+                tn, tf = _box4_interval(nodes_of(acc), ni, ol, pos, imin, imax, worst)
                 base = sp
                 for c in range(4):
                     if tn[c] <= tf[c]:
@@ -732,7 +771,7 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
                             st[j] = st[j - 1]
                             stt[j] = stt[j - 1]
                             j -= 1
-                        st[j] = acc.nodes[ni].child[c]
+                        st[j] = nodes_of(acc)[ni].child[c]
                         stt[j] = t
                         sp += 1
                 if sp > base:
@@ -750,10 +789,10 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
                         stt[sp] = ENTER
                         sp += 1
                 else:
-                    first = acc.insts[inst].tri0 + (code >> 3)
+                    first = insts_of(acc)[inst].tri0 + (code >> 3)
                     for q in range(code & 7):
                         s = first + q
-                        tr = acc.tris[s]
+                        tr = tris_of(acc)[s]
                         A = tr.a - ol
                         B = tr.b - ol
                         C = tr.c - ol
@@ -799,20 +838,20 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
                 sp -= 1
                 if stt[sp] == ENTER:
                     j = st[sp]
-                    ol = o - acc.insts[j].offset
+                    ol = o - insts_of(acc)[j].offset
                     # enter if a lane may hit the instance and its surface walk (as in _walk)
                     # did not settle it
-                    c0 = acc.insts[j].cmap0
+                    c0 = insts_of(acc)[j].cmap0
                     enter = bool(False)
                     for k in range(n):
                         dk = wp.vec3(dx[k], dy[k], dz[k])
-                        ball, t_in = _ball_test(ol, dk, acc.insts[j].ball, acc.insts[j].r_in, best[k])
+                        ball, t_in = _ball_test(ol, dk, insts_of(acc)[j].ball, insts_of(acc)[j].r_in, best[k])
                         if ball == BALL_MISS:
                             continue
                         if ball == BALL_CROSSES and c0 >= 0:
                             s0 = _walk_start(acc, j, ol + dk * t_in)
                             res, tw, sw, uw, vw = _surface_walk(acc, make_ray(o, dk), ol, s0,
-                                                                acc.insts[j].convex == CONVEX_OUT, best[k])
+                                                                insts_of(acc)[j].convex == CONVEX_OUT, best[k])
                             if res == WALK_HIT:
                                 best[k] = tw
                                 b_inst[k] = j
@@ -829,7 +868,7 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
                         ol = o
                         continue
                     inst = j
-                    node0 = acc.insts[inst].node0
+                    node0 = insts_of(acc)[inst].node0
                     level_sp = sp
                     ref = 0
                     found = True

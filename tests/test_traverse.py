@@ -17,8 +17,8 @@ import pytest
 import warp as wp
 
 from wpt import _warp
-from wpt.accel import (CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, bounding_balls, build, convexity, cube_cell,
-                       surface_walk_data)
+from wpt.accel import (CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, bounding_balls, build, build_cached, convexity,
+                       cube_cell, surface_walk_data)
 from wpt.traverse import (BALL_CROSSES, BALL_MISS, NOT_TRACED, PACKET, WALK_HIT, Accel, _ball_test, _cube_cell,
                           _leaves_convex, _surface_walk, _vecp, _walk_start, any_hit, any_hit_skip, closest_hit,
                           closest_hit_packet, closest_hit_slot, insts_of, make_ray, skip_after)
@@ -420,6 +420,20 @@ def test_bounding_balls_change_no_answer():
     assert np.array_equal(occ, occ_warp)
     assert np.array_equal(t >= 0, t_warp >= 0)
     assert np.all(np.abs(t - t_warp) <= 1e-5 * np.maximum(1.0, np.abs(t_warp)))
+
+
+def test_disk_cached_build_is_the_build(tmp_path, monkeypatch):
+    """build_cached (bottom levels, convexity and surface-walk data from the disk cache) gives
+    the arrays of build, both when it fills the cache and when it reads it back."""
+    monkeypatch.setenv("WPT_CACHE_DIR", str(tmp_path))
+    meshes = [m for m, _ in _convex_meshes().values()]
+    ref = build(meshes)
+    for _ in range(2):  # fills the cache, then reads it
+        got = build_cached(meshes)
+        for name, val in vars(ref).items():
+            if isinstance(val, np.ndarray):
+                assert np.array_equal(getattr(got, name), val), name
+    assert any((tmp_path / "walk").iterdir())
 
 
 @wp.kernel(enable_backward=False)

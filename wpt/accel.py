@@ -442,6 +442,28 @@ def convexity_cached(v: np.ndarray, f: np.ndarray) -> int:
     return int(z["k"][0])
 
 
+#: version of :func:`surface_walk_data`'s output in the disk cache
+WALK_DATA_VERSION = 1
+
+
+def surface_walk_data_cached(v: np.ndarray, f: np.ndarray, tri_order: np.ndarray, center: np.ndarray, convex: int):
+    """:func:`surface_walk_data`, memoized in wpt's disk cache by everything it derives from
+    (the ladder's sphere takes 0.09 s to build, a twentieth of a warm start)."""
+    from wpt import _cache
+
+    v = np.ascontiguousarray(v, np.float64)
+    f = np.ascontiguousarray(f, np.int64)
+    tri_order = np.ascontiguousarray(tri_order, np.int64)
+    center = np.ascontiguousarray(center, np.float32)
+
+    def make():
+        w = surface_walk_data(v, f, tri_order, center, convex)
+        return {**w, "n": np.array([w["n"]])}
+
+    z = _cache.load_or_build("walk", _cache.key("walk", WALK_DATA_VERSION, v, f, tri_order, center, int(convex)), make)
+    return {**z, "n": int(z["n"][0])}
+
+
 def stack_need(w: Wide) -> int:
     """The most stack entries a traversal of ``w`` can hold: along each path from the root,
     every node leaves up to (children - 1) entries behind, plus the one being visited."""
@@ -526,7 +548,8 @@ class SceneAccel:
         return a
 
 
-def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None, convex_fn=None) -> SceneAccel:
+def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None, convex_fn=None,
+          walk_fn=None) -> SceneAccel:
     """Build the two-level BVH for meshes given as (vertices (V, 3), faces (F, 3)) in world space,
     whose faces are numbered consecutively in the given order (global face index = running sum).
 
@@ -581,7 +604,7 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None, convex
     for (local, f), (c, r_out, r_in), k, first, part in zip(blas_keys, balls, conv, tri0, tri_parts):
         m = len(part[1])
         if r_in > 0:
-            w = surface_walk_data(local, f, part[1], c, k)
+            w = dict((walk_fn or surface_walk_data)(local, f, part[1], c, k))
             w["adj"] = w["adj"] + first
             w["cmap"] = w["cmap"] + first
         else:
@@ -651,5 +674,6 @@ def build_wide_cached(v: np.ndarray, f: np.ndarray) -> Wide:
 
 
 def build_cached(meshes):
-    """:func:`build` with bottom-level BVHs memoized on disk (:func:`build_wide_cached`)."""
-    return build(meshes, blas_builder=build_wide_cached, convex_fn=convexity_cached)
+    """:func:`build` with bottom-level BVHs, convexity and surface-walk data memoized on disk
+    (:func:`build_wide_cached`, :func:`convexity_cached`, :func:`surface_walk_data_cached`)."""
+    return build(meshes, blas_builder=build_wide_cached, convex_fn=convexity_cached, walk_fn=surface_walk_data_cached)

@@ -18,7 +18,7 @@ import warp as wp
 
 from wpt import _warp
 from wpt.accel import (CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, bounding_balls, build, build_cached, convexity,
-                       cube_cell, surface_walk_data)
+                       cube_cell, cube_cell_centers, surface_walk_data)
 from wpt.traverse import (BALL_CROSSES, BALL_MISS, NOT_TRACED, PACKET, WALK_HIT, Accel, _ball_test, _cube_cell,
                           _leaves_convex, _surface_walk, _vecp, _walk_start, any_hit, any_hit_skip, closest_hit,
                           closest_hit_packet, closest_hit_slot, insts_of, make_ray, skip_after)
@@ -475,12 +475,8 @@ def test_surface_walk_data():
     assert np.array_equal(out.numpy(), cube_cell(w, n))
     cen = v[fs[cmap]].mean(axis=1) - c
     cen /= np.linalg.norm(cen, axis=1, keepdims=True)
-    cell = np.arange(6 * n * n)
-    face, iu, iv = cell // (n * n), (cell // n) % n, cell % n
-    mid = np.zeros((len(cell), 3))
-    mid[cell, face // 2] = np.where(face % 2, -1.0, 1.0)
-    mid[cell, (face // 2 + 1) % 3] = (iu + 0.5) * 2 / n - 1
-    mid[cell, (face // 2 + 2) % 3] = (iv + 0.5) * 2 / n - 1
+    mid = cube_cell_centers(n)
+    assert np.array_equal(cube_cell(mid, n), np.arange(6 * n * n))  # each center lies in its own cell
     mid /= np.linalg.norm(mid, axis=1, keepdims=True)
     assert np.degrees(np.arccos(np.clip(np.sum(cen * mid, axis=1), -1, 1))).max() < 10.0  # cells ~3 degrees wide
     assert np.all(np.einsum("ckj,cj->ck", cone[cmap], mid) >= -1e-6)  # the cell's center lies in its start's cone

@@ -365,6 +365,18 @@ def cube_cell(w: np.ndarray, n: int) -> np.ndarray:
     return (face * n + iu) * n + iv
 
 
+def cube_cell_centers(n: int) -> np.ndarray:
+    """(6 n n, 3) float64: the center direction of every cell of :func:`cube_cell`'s map (not
+    normalized; on the cube), in cell order."""
+    cell = np.arange(6 * n * n)
+    face, iu, iv = cell // (n * n), (cell // n) % n, cell % n
+    mid = np.zeros((len(cell), 3))
+    mid[cell, face // 2] = np.where(face % 2, -1.0, 1.0)
+    mid[cell, (face // 2 + 1) % 3] = (iu + 0.5) * 2.0 / n - 1.0
+    mid[cell, (face // 2 + 2) % 3] = (iv + 0.5) * 2.0 / n - 1.0
+    return mid
+
+
 def surface_walk_data(v: np.ndarray, f: np.ndarray, tri_order: np.ndarray, center: np.ndarray, convex: int):
     """For a closed convex mesh (:func:`bounding_balls` r_in > 0; ``convex`` its
     :func:`convexity`): a dict of per-slot arrays in ``tri_order`` (``adj``, ``cone``,
@@ -414,13 +426,8 @@ def surface_walk_data(v: np.ndarray, f: np.ndarray, tri_order: np.ndarray, cente
     filled = cmap >= 0
     last = np.maximum.accumulate(np.where(filled, np.arange(len(cmap)), -1))
     cmap = cmap[np.where(last >= 0, last, np.argmax(filled))]
-    cell = np.arange(6 * n * n)
-    face, iu, iv = cell // (n * n), (cell // n) % n, cell % n
-    mid = np.zeros((len(cell), 3))
-    mid[cell, face // 2] = np.where(face % 2, -1.0, 1.0)
-    mid[cell, (face // 2 + 1) % 3] = (iu + 0.5) * 2.0 / n - 1.0
-    mid[cell, (face // 2 + 2) % 3] = (iv + 0.5) * 2.0 / n - 1.0
-    todo = np.arange(len(cell))
+    mid = cube_cell_centers(n)
+    todo = np.arange(len(mid))
     for _ in range(4 * n + 64):  # a walk of a few steps per cell (a tie may cycle: any start will do)
         dots = np.einsum("ckj,cj->ck", cone[cmap[todo]], mid[todo])
         out = ~np.all(dots >= 0, axis=1)

@@ -38,7 +38,6 @@ def _text_symbols(obj: str) -> dict[str, tuple[str, int, int]]:
     out = subprocess.run(["objdump", "-t", "-C", obj], capture_output=True, text=True, check=True).stdout
     syms = {}
     for line in out.splitlines():
-        parts = line.split(None, 5) if "\t" not in line else None
         if "\t" not in line:
             continue
         left, right = line.split("\t", 1)

@@ -155,8 +155,6 @@ def plot_curves(path: str | os.PathLike, cols: Mapping[str, np.ndarray], ndfs: S
     if mpl is None:
         return False
     Figure, Canvas = mpl
-    import wpt.ndf
-
     alpha = roughness * roughness
     theta = cols["theta_deg"]
     colours = _ndf_colours(ndfs)

@@ -1071,7 +1071,7 @@ def jump_rows(render):
         rows.append([j["ndf"], _g(j["mean_delta"], 4), "yes" if j["identical_delta"] else "NO",
                      _g(j["mean_rough"], 4), f"{100 * j['rel_diff']:+.2f}%", f"{100 * j['sigma_rel']:.2f}%",
                      f"{j['z']:+.1f}", _g(j["physical_loss"]), "ok" if j["ok"] else "JUMP"])
-    return ("NDF", "r=0 mean", "r=1e-3 identical", f"α=1e-3 mean", "diff", "σ", "z", "phys. loss", "verdict"), rows
+    return ("NDF", "r=0 mean", "r=1e-3 identical", "α=1e-3 mean", "diff", "σ", "z", "phys. loss", "verdict"), rows
 
 
 def format_stdout(result) -> str:

@@ -20,7 +20,7 @@ from typing import Any
 import warp as wp
 
 from wpt.ndf._common import clamp_alpha, from_spherical, make_pdf_dcos, make_pdf_vndf
-from wpt.ndf.ggx import sample_vndf, smith_lambda
+from wpt.ndf.ggx import sample_vndf, smith_lambda  # noqa: F401 (sample_vndf: the registry reads it from here)
 from wpt.shading import ONE_MINUS_EPS, PI, sin2_theta
 
 

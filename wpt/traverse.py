@@ -16,8 +16,10 @@ entry is popped, unless the ray misses the instance's outer bounding ball, or --
 queries -- is known to be occluded by reaching its inner ball: :func:`_ball_test`,
 :func:`wpt.accel.bounding_balls`). On a closed convex mesh a closest-hit ray that reaches the
 inner ball finds its entry triangle by walking over the mesh's triangles instead
-(:func:`_surface_walk`), and a ray starting just outside it and pointing away skips it
-(:func:`_leaves_convex`). Triangles use the watertight test of Woop,
+(:func:`_surface_walk`), and a ray whose origin lies in front of one of its face planes and
+that points away from that plane skips it (:func:`_leaves_convex`). The arrays are reached
+through the small :class:`Accel` struct of addresses (:func:`nodes_of` and its siblings).
+Triangles use the watertight test of Woop,
 Benthin & Wald 2013 with the ray's shear constants computed once per ray, as Warp's own
 ``intersect_ray_tri_woop`` does per triangle, its edge functions computed exactly as Warp's
 ``diff_product`` (with its float64 fallback on edges), and Warp's choice of axes, so the two

@@ -369,8 +369,9 @@ def _cube_cell(w: wp.vec3, n: int):
 def _walk_start(acc: Accel, j: int, p: wp.vec3):
     """The cube-map start slot of instance ``j`` for a surface walk toward point ``p`` (in the
     instance's space): the cell of p's direction from the ball center."""
-    ball = insts_of(acc)[j].ball
-    return cmap_of(acc)[insts_of(acc)[j].cmap0 + _cube_cell(p - wp.vec3(ball[0], ball[1], ball[2]), insts_of(acc)[j].cmap_n)]
+    inst = insts_of(acc)[j]
+    cell = _cube_cell(p - wp.vec3(inst.ball[0], inst.ball[1], inst.ball[2]), inst.cmap_n)
+    return cmap_of(acc)[inst.cmap0 + cell]
 
 
 @wp.func(inline=False)

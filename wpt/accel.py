@@ -200,6 +200,12 @@ CONVEX_NONE, CONVEX_OUT, CONVEX_IN, CONVEX_FLAT = 0, 1, -1, 2
 CONVEX_CHECK_MAX = 2e8
 
 
+def _used_vertices(n: int, f: np.ndarray) -> np.ndarray:
+    """The sorted indices of the vertices that faces ``f`` use (np.unique's answer; numpy 2's
+    np.unique imports numpy.ma, 0.08 s of a warm start)."""
+    return np.flatnonzero(np.bincount(np.asarray(f, np.int64).ravel(), minlength=n))
+
+
 def _edge_pairs(f: np.ndarray):
     """For a closed, consistently wound mesh (every edge in exactly two faces, once in each
     direction): (a, b), the directed edges (3 per face, face-major) paired with their reverse
@@ -270,7 +276,7 @@ def convexity(v: np.ndarray, f: np.ndarray) -> int:
     n = np.where(good[:, None], n / np.maximum(ln, 1e-300)[:, None], 0.0)
     off = np.einsum("ij,ij->i", a, n)
     tol = 1e-9 * scale
-    used = np.unique(f)
+    used = _used_vertices(len(v), f)
     vu = v[used]
 
     def planes_vs_vertices(idx):
@@ -327,7 +333,7 @@ def bounding_balls(v: np.ndarray, f: np.ndarray, convex: int) -> tuple[np.ndarra
     f = np.asarray(f, np.int64).reshape(-1, 3)
     if len(f) == 0:
         return np.zeros(3, np.float32), 0.0, 0.0
-    used = v[np.unique(f)]
+    used = v[_used_vertices(len(v), f)]
     c = (0.5 * (used.min(axis=0) + used.max(axis=0))).astype(np.float32)
     c64 = c.astype(np.float64)
     r = float(np.sqrt(np.max(np.sum((used - c64) ** 2, axis=1))))

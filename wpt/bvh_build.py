@@ -329,7 +329,7 @@ def build_bvh_binned(tlo: np.ndarray, thi: np.ndarray, leaf_size: int = 4, bins:
         # small segments by size class (padded to a power of two), in chunks
         size_class = np.maximum(np.ceil(np.log2(np.maximum(seg_cnt, 1))), 3).astype(np.int64)
         size_class[seg_cnt > bins] = -1
-        for cl in np.unique(size_class[size_class >= 0]):
+        for cl in np.flatnonzero(np.bincount(size_class[size_class >= 0], minlength=1)):  # np.unique imports numpy.ma
             small = np.flatnonzero(size_class == cl)
             per = max(1, CHUNK_CELLS >> int(cl))
             for s0 in range(0, len(small), per):

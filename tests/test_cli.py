@@ -114,6 +114,18 @@ def test_python_dash_m(tmp_path):
     assert r.stdout == "" and not (tmp_path / "outputs").exists()
 
 
+def test_python_dash_m_renders_and_exits_0(tmp_path):
+    """``python -m wpt`` ends with os._exit after main (wpt.cli.entry): the status, the printed
+    paths and the files are all there."""
+    out = tmp_path / "o"
+    r = subprocess.run([sys.executable, "-m", "wpt", "render", "--spp", "1", "--resolution", "16x8", "--roughness",
+                        "0.5", "--out", str(out)], cwd=tmp_path, capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 0, r.stderr
+    paths = [Path(p) for p in r.stdout.split()]
+    assert sorted(p.suffix for p in paths) == [".exr", ".png"] and all(p.is_file() for p in paths)
+
+
 @pytest.mark.parametrize("argv", [["render", "--spp", "x"], ["render", "--bogus"], ["render", "--device", "tpu"],
                                   [], ["paint"]])
 def test_argparse_usage_errors_exit_2(argv, capsys):

@@ -1,5 +1,3 @@
-import sys
+from wpt.cli import entry
 
-from wpt.cli import main
-
-sys.exit(main())
+entry()

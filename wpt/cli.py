@@ -8,6 +8,7 @@ when a render actually starts, so ``wpt --help`` and validation errors are fast.
 from __future__ import annotations
 
 import argparse
+import atexit
 import hashlib
 import os
 import sys
@@ -446,5 +447,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
+def entry() -> None:
+    """The ``wpt`` console script and ``python -m wpt``: :func:`main`, then a quick exit.
+
+    Once a command has returned, its files are written and closed; what is left of a normal
+    exit is the interpreter's teardown of every module and object and the native libraries'
+    destructors (Warp's LLVM among them), about 0.3 s of a 1.5 s render of a tiny image. So
+    the atexit handlers run, the standard streams are flushed, and the process ends with
+    main's status (``os._exit``). An exception escaping main still exits the normal way."""
+    code = main()
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (AttributeError, ValueError, OSError):
+            pass
+    os._exit(int(code))
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -548,7 +548,7 @@ class SceneAccel:
                 "lo": self.inst_lo, "hi": self.inst_hi, "offset": self.inst_offset,
                 "node0": self.inst_node0, "tri0": self.inst_tri0, "face0": self.inst_face0,
                 "convex": self.inst_convex, "ball": self.inst_ball, "r_in": self.inst_r_in,
-                "cmap0": self.inst_cmap0, "cmap_n": self.inst_cmap_n}),
+                "cmap0": self.inst_cmap0, "cmap_n": self.inst_cmap_n, "root": _roots(self.node_child, self.inst_node0)}),
         }
         a.nodes, a.n_nodes = arrays["nodes"].ptr or 0, len(arrays["nodes"])
         a.tris, a.n_tris = arrays["tris"].ptr or 0, len(arrays["tris"])
@@ -559,6 +559,15 @@ class SceneAccel:
         # the struct holds addresses only: the arrays stay alive as long as it does
         weakref.finalize(a, arrays.clear)
         return a
+
+
+def _roots(child: np.ndarray, node0: np.ndarray) -> np.ndarray:
+    """Where a walk of each instance's BLAS starts (:class:`wpt.traverse.Inst` ``root``): the
+    root node (ref 0), or the root's only child where it has one (the ground's one leaf), whose
+    box the top level has tested already."""
+    ch = child[node0]
+    used = ch != -1  # empty slots (an empty leaf, never stored)
+    return np.where(used.sum(axis=1) == 1, ch[np.arange(len(ch)), np.argmax(used, axis=1)], 0).astype(np.int32)
 
 
 def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None, convex_fn=None,

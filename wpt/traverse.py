@@ -80,6 +80,7 @@ class Inst:
     r_in: wp.float32  # and inner radius (0: none)
     cmap0: wp.int32  # first cell of its cube map of surface-walk starts (-1: no walks)
     cmap_n: wp.int32  # cells per cube face edge
+    root: wp.int32  # where a walk of its BLAS starts: 0, or the root's one child
 
 
 @wp.struct
@@ -309,9 +310,10 @@ def _ball_test(ol: wp.vec3, d: wp.vec3, ball: wp.vec4, r_in: float, tmax: float)
     [0, tmax): (BALL_MISS, BIG) if it misses the outer ball there; (BALL_CROSSES, t) if it
     starts outside the outer ball and enters the inner one at t < tmax, so it crosses the
     closed convex surface before t (wpt.accel.bounding_balls); t is rounded up, so that the
-    crossing's float32 distance lies below it; else (BALL_WALK, BIG). In float64 (the closest
-    approach to the center first, so far rays keep their precision, as pbrt-v4's sphere test
-    does)."""
+    crossing's float32 distance lies below it; else (BALL_WALK, BIG). In float64, with the
+    closest approach's distance from |o x d| (Lagrange's identity through the cross product's
+    components, not |o|^2 |d|^2 - (o.d)^2, so far rays keep their precision, as pbrt-v4's sphere
+    test does), which settles a miss of the outer ball without a division."""
     ox = wp.float64(ol[0]) - wp.float64(ball[0])
     oy = wp.float64(ol[1]) - wp.float64(ball[1])
     oz = wp.float64(ol[2]) - wp.float64(ball[2])
@@ -319,20 +321,23 @@ def _ball_test(ol: wp.vec3, d: wp.vec3, ball: wp.vec4, r_in: float, tmax: float)
     dy = wp.float64(d[1])
     dz = wp.float64(d[2])
     dd = dx * dx + dy * dy + dz * dz
-    tc = -(ox * dx + oy * dy + oz * dz) / dd
-    px = ox + tc * dx
-    py = oy + tc * dy
-    pz = oz + tc * dz
-    dist2 = px * px + py * py + pz * pz
+    # |o x d|^2 = dist^2 |d|^2 for the closest approach's distance: a miss needs no division
+    cx = oy * dz - oz * dy
+    cy = oz * dx - ox * dz
+    cz = ox * dy - oy * dx
+    cc = cx * cx + cy * cy + cz * cz
     r2 = wp.float64(ball[3]) * wp.float64(ball[3])
-    if dist2 > r2:
+    if cc > r2 * dd:
         return BALL_MISS, BIG
-    half = wp.sqrt((r2 - dist2) / dd)
+    inv_dd = wp.float64(1.0) / dd
+    tc = -(ox * dx + oy * dy + oz * dz) * inv_dd
+    dist2 = cc * inv_dd
+    half = wp.sqrt(wp.max(r2 - dist2, wp.float64(0.0)) * inv_dd)
     if tc + half < wp.float64(0.0) or tc - half > wp.float64(tmax):
         return BALL_MISS, BIG
     ri2 = wp.float64(r_in) * wp.float64(r_in)
     if dist2 < ri2 and ox * ox + oy * oy + oz * oz > r2:
-        t_in = tc - wp.sqrt((ri2 - dist2) / dd)
+        t_in = tc - wp.sqrt((ri2 - dist2) * inv_dd)
         if t_in > wp.float64(0.0) and t_in < wp.float64(tmax):
             return BALL_CROSSES, float(t_in * wp.float64(1.000001))
     return BALL_WALK, BIG
@@ -552,7 +557,10 @@ def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: 
             if stt[sp] == ENTER:
                 j = st[sp]
                 ol = o - insts_of(acc)[j].offset
-                ball, t_in = _ball_test(ol, d, insts_of(acc)[j].ball, insts_of(acc)[j].r_in, best_t)
+                ball = BALL_WALK
+                t_in = float(BIG)
+                if insts_of(acc)[j].r_in > 0.0:
+                    ball, t_in = _ball_test(ol, d, insts_of(acc)[j].ball, insts_of(acc)[j].r_in, best_t)
                 if ball == BALL_MISS:
                     ol = o
                     continue
@@ -584,7 +592,7 @@ def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: 
                 tri0 = insts_of(acc)[inst].tri0
                 oi = wp.cw_mul(ol, r.inv)
                 level_sp = sp
-                ref = 0
+                ref = insts_of(acc)[inst].root
                 found = True
                 break
             if stt[sp] < best_t:
@@ -845,8 +853,8 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
                     # enter if a lane may hit the instance and its surface walk (as in _walk)
                     # did not settle it
                     c0 = insts_of(acc)[j].cmap0
-                    enter = bool(False)
-                    for k in range(n):
+                    enter = insts_of(acc)[j].r_in <= 0.0  # no inner ball: no ball test
+                    for k in range(wp.where(enter, 0, n)):
                         dk = wp.vec3(dx[k], dy[k], dz[k])
                         ball, t_in = _ball_test(ol, dk, insts_of(acc)[j].ball, insts_of(acc)[j].r_in, best[k])
                         if ball == BALL_MISS:
@@ -873,7 +881,7 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
                     inst = j
                     node0 = insts_of(acc)[inst].node0
                     level_sp = sp
-                    ref = 0
+                    ref = insts_of(acc)[inst].root
                     found = True
                     break
                 if stt[sp] <= worst:

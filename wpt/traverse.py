@@ -379,7 +379,7 @@ def _walk_start(acc: Accel, j: int, p: wp.vec3):
     return cmap_of(acc)[inst.cmap0 + cell]
 
 
-@wp.func(inline=False)
+@wp.func(inline=True)
 def _surface_walk(acc: Accel, r: Ray, ol: wp.vec3, s0: int, outward: bool, tmax: float):
     """Find where a ray that crosses a closed convex mesh from outside (:func:`_ball_test`
     BALL_CROSSES) enters it by walking over its triangles from slot ``s0``: the edge functions

@@ -6,8 +6,11 @@ cosine-distributed bounce rays from sphere surfaces, shadow rays from sphere sur
 area light), casts each with wpt.traverse (closest_hit / any_hit; the camera rays also as packets of 8 rays
 through one pixel, closest_hit_packet, the way the renderer traces them) and with Warp's
 mesh_query_ray(_anyhit) on 1 and 2 threads, and prints the median rays/s of several rounds and
-the agreement of the two (hit/miss, face, |dt|); with embreex installed (optional ``bench``
-extra) also Embree's single-ray rate on the same rays (``rtcIntersect1`` / ``rtcOccluded1``).
+the agreement of the two (hit/miss, face, |dt| where the faces agree, and the rays that hit
+another face: on the instanced spheres, whose shared bottom level differs from each copy's
+world-space float32 vertices by rounding, a ray grazing a silhouette can pass or clip a copy
+differently); with embreex installed (optional ``bench`` extra) also Embree's single-ray rate on
+the same rays (``rtcIntersect1`` / ``rtcOccluded1``).
 
     python benchmarks/bench_raycast.py [--rays 1048576] [--rounds 3]
 
@@ -261,9 +264,12 @@ def main():
         if tm is None:
             fa, ta = res["wpt"]
             fb, tb = res["warp"]
-            both = (fa >= 0) & (fb >= 0)
+            same = (fa >= 0) & (fa == fb)
+            other = (fa >= 0) & (fb >= 0) & (fa != fb)
             agree = (f"hit/miss {np.mean((fa >= 0) == (fb >= 0)):.6%}, face {np.mean(fa == fb):.5%}, "
-                     f"max |dt| {np.max(np.abs(ta - tb)[both]) if both.any() else 0:.2e}")
+                     f"max |dt| {np.max(np.abs(ta - tb)[same]) if same.any() else 0:.2e} on the same face")
+            if other.any():
+                agree += f" ({other.sum()} rays on another face, |dt| up to {np.max(np.abs(ta - tb)[other]):.2e})"
             if "embree" in res:
                 agree += f"; embree vs warp: hit/miss {np.mean((res['embree'][0] >= 0) == (fb >= 0)):.5%}"
         else:

@@ -10,9 +10,11 @@ the agreement of the two (hit/miss, face, |dt| where the faces agree, and the ra
 another face: on the instanced spheres, whose shared bottom level differs from each copy's
 world-space float32 vertices by rounding, a ray grazing a silhouette can pass or clip a copy
 differently); with embreex installed (optional ``bench`` extra) also Embree's single-ray rate on
-the same rays (``rtcIntersect1`` / ``rtcOccluded1``).
+the same rays (``rtcIntersect1`` / ``rtcOccluded1`` through its Cython loop), and where g++ and
+Embree 3 are installed (Debian: ``apt install libembree-dev``) native Embree's: the same calls in
+a C++ loop (``benchmarks/embree_native.cpp``, built for this run), the ceiling issue #8 names.
 
-    python benchmarks/bench_raycast.py [--rays 1048576] [--rounds 3]
+    python benchmarks/bench_raycast.py [--rays 1048576] [--rounds 3] [--no-native]
 
 Machines are noisy: compare the columns of one run (they are measured alternately).
 """
@@ -20,6 +22,10 @@ Machines are noisy: compare the columns of one run (they are measured alternatel
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
+import subprocess
+import tempfile
 import threading
 import time
 
@@ -180,6 +186,54 @@ def embree_scene(V, F):
     return sc
 
 
+class NativeEmbree:
+    """Native Embree's single-ray queries (``rtcIntersect1`` / ``rtcOccluded1`` in a C++ loop,
+    benchmarks/embree_native.cpp) on the merged triangles: the ceiling issue #8 names. Built with
+    g++ -O3 -march=native against Embree 3 (Debian's ``libembree-dev``) into a temporary folder;
+    ``NativeEmbree.make`` returns None, with the reason, where that is not possible."""
+
+    def __init__(self, folder, exe, V, F):
+        self.folder, self.exe = folder, exe
+        self.mesh = os.path.join(folder, "mesh.bin")
+        with open(self.mesh, "wb") as f:
+            f.write(np.array([len(V), len(F)], np.uint32).tobytes())
+            f.write(np.ascontiguousarray(V, np.float32).tobytes())
+            f.write(np.ascontiguousarray(F, np.uint32).tobytes())
+
+    @classmethod
+    def make(cls, V, F):
+        cxx = shutil.which("g++") or shutil.which("c++")
+        if cxx is None:
+            return None, "no C++ compiler"
+        folder = tempfile.mkdtemp(prefix="wpt-embree-")
+        exe = os.path.join(folder, "embree_native")
+        src = os.path.join(os.path.dirname(os.path.abspath(__file__)), "embree_native.cpp")
+        r = subprocess.run([cxx, "-O3", "-march=native", "-o", exe, src, "-lembree3", "-lpthread"],
+                           capture_output=True, text=True, check=False)
+        if r.returncode != 0:
+            shutil.rmtree(folder, ignore_errors=True)
+            return None, "Embree 3 headers or library not found (apt install libembree-dev)"
+        return cls(folder, exe, V, F), ""
+
+    def cast(self, name, o, d, tm, threads, rounds):
+        """(median seconds over ``rounds``, faces or occlusion) of one batch on ``threads``."""
+        rays = os.path.join(self.folder, f"{name}.rays")
+        out = os.path.join(self.folder, f"{name}.out")
+        n = len(o)
+        with open(rays, "wb") as f:
+            f.write(np.array([n], np.uint32).tobytes())
+            f.writelines(np.ascontiguousarray(a, np.float32).tobytes()
+                         for a in (o, d, np.full(n, 1e30, np.float32) if tm is None else tm))
+        mode = "closest" if tm is None else "occluded"
+        r = subprocess.run([self.exe, self.mesh, rays, mode, str(threads), str(rounds), out],
+                           capture_output=True, text=True, check=True)
+        secs = [float(x) for x in r.stdout.split()]
+        return float(np.median(secs)), np.fromfile(out, np.int32)
+
+    def close(self):
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
 def embree_cast(sc, o, d, tm, threads):
     """(seconds, faces or occlusion) of embreex's single-ray queries, split over ``threads``
     Python threads (embreex releases the GIL while it traces)."""
@@ -209,6 +263,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rays", type=int, default=1 << 20, help="Rays per batch.")
     ap.add_argument("--rounds", type=int, default=3, help="Rounds (each figure is a median over them).")
+    ap.add_argument("--no-native", dest="native", action="store_false",
+                    help="Skip native Embree (built from benchmarks/embree_native.cpp where g++ and Embree 3 exist).")
     args = ap.parse_args()
     _warp.init()
     rng = np.random.default_rng(1234)
@@ -231,6 +287,9 @@ def main():
           f"wp.Mesh build {t_mesh:.3f} s")
     esc = embree_scene(V, F)
     emb_cols = f" {'embree 1T':>9} {'embree 2T':>9}" if esc is not None else ""
+    native, why = NativeEmbree.make(V, F) if args.native else (None, "--no-native")
+    if native is not None:
+        emb_cols += f" {'native 1T':>9} {'native 2T':>9}"
     print(f"{'batch':8} {'rays':>9} {'wpt 1T':>8} {'warp 1T':>8} {'wpt 2T':>8} {'warp 2T':>8} {'wpt/warp':>9}{emb_cols}  agreement")
     for name, (o, d, tm) in data.items():
         n = len(o)
@@ -260,6 +319,10 @@ def main():
                     et[th].append(sec)
             emb = f" {n / np.median(et[1]) / 1e6:9.2f} {n / np.median(et[2]) / 1e6:9.2f}"
             res["embree"] = [ef, et_t]
+        if native is not None:
+            secs = {th: native.cast(name, o, d, tm, th, args.rounds) for th in (1, 2)}
+            emb += f" {n / secs[1][0] / 1e6:9.2f} {n / secs[2][0] / 1e6:9.2f}"
+            res["native"] = secs[1][1]
         med = {key: n / np.median(v) / 1e6 for key, v in times.items()}
         if tm is None:
             fa, ta = res["wpt"]
@@ -269,19 +332,27 @@ def main():
             agree = (f"hit/miss {np.mean((fa >= 0) == (fb >= 0)):.6%}, face {np.mean(fa == fb):.5%}, "
                      f"max |dt| {np.max(np.abs(ta - tb)[same]) if same.any() else 0:.2e} on the same face")
             if other.any():
-                agree += f" ({other.sum()} rays on another face, |dt| up to {np.max(np.abs(ta - tb)[other]):.2e})"
+                agree += f" ({other.sum()} on another face, |dt| up to {np.max(np.abs(ta - tb)[other]):.2e})"
             if "embree" in res:
                 agree += f"; embree vs warp: hit/miss {np.mean((res['embree'][0] >= 0) == (fb >= 0)):.5%}"
+            if "native" in res:
+                agree += f"; native vs warp: hit/miss {np.mean((res['native'] >= 0) == (fb >= 0)):.5%}"
         else:
             agree = f"occlusion {np.mean(res['wpt'][0] == res['warp'][0]):.6%} ({res['wpt'][0].mean():.2%} occluded)"
             if "embree" in res:
                 agree += f"; embree vs warp {np.mean(res['embree'][0] == res['warp'][0]):.5%}"
+            if "native" in res:
+                agree += f"; native vs warp {np.mean(res['native'] == res['warp'][0]):.5%}"
         ratio = np.median([a / b for a, b in zip(times[("warp", 1)], times[("wpt", 1)])])
         print(f"{name:8} {n:9d} {med[('wpt', 1)]:8.2f} {med[('warp', 1)]:8.2f} {med[('wpt', 2)]:8.2f} "
               f"{med[('warp', 2)]:8.2f} {ratio:8.2f}x{emb}  {agree}")
     print("M rays/s, medians of", args.rounds, "rounds; wpt/warp = median per-round ratio at 1 thread"
           + ("; embree: embreex single-ray queries on the merged triangles" if esc is not None else
-             "; embreex not installed (pip install -e '.[bench]'): no Embree columns"))
+             "; embreex not installed (pip install -e '.[bench]'): no embreex columns")
+          + ("; native: Embree's rtcIntersect1/rtcOccluded1 in C++ (benchmarks/embree_native.cpp), "
+             "a median of as many rounds in one process" if native is not None else f"; no native Embree: {why}"))
+    if native is not None:
+        native.close()
 
 
 if __name__ == "__main__":

@@ -8,8 +8,11 @@ scene (the ceiling of this design) and the fraction the path tracer reaches. If 
 importable (optional ``bench`` extra; its LLVM variant needs libLLVM >= 16), renders the same
 meshes with it in the same run and prints wpt/Mitsuba for samples/s and for RMSE at equal time
 against a shared high-spp Mitsuba reference (wpt renders with --masking separable, Mitsuba's).
+The samples/s ratio to ``llvm_ad_rgb`` is the median over --pairs alternated renders (one wpt
+render, then one Mitsuba render), so that a machine whose speed drifts over minutes weighs on
+both sides alike.
 
-    python benchmarks/bench_ladder.py [--spp 64] [--runs 3] [--resolution 1152x256] [--ref-spp 1024]
+    python benchmarks/bench_ladder.py [--spp 64] [--runs 3] [--resolution 1152x256] [--ref-spp 1024] [--pairs 3]
 
 Machines are noisy: every ratio is measured within this one run.
 """
@@ -126,6 +129,8 @@ def main():
     ap.add_argument("--ref-spp", type=int, default=1024, help="Samples of the shared Mitsuba reference.")
     ap.add_argument("--ndf", default="ggx,beckmann")
     ap.add_argument("--no-mitsuba", action="store_true")
+    ap.add_argument("--pairs", type=int, default=3,
+                    help="Alternated wpt / Mitsuba llvm_ad_rgb renders whose per-pair ratio gives the samples/s ratio.")
     args = ap.parse_args()
     res = tuple(int(x) for x in args.resolution.lower().split("x"))
     ndfs = args.ndf.split(",")
@@ -170,6 +175,15 @@ def main():
                     m["rmse"] = rmse(read_exr(out)[0], ref_img)
                     row[variant] = m
                 row["wpt"]["rmse"] = rmse(two["image"], ref_img)
+                if "llvm_ad_rgb" in row and args.pairs > 0:
+                    # the machine drifts over minutes: alternate one wpt render with one Mitsuba
+                    # render (after its warm-up, in its own process) and take the per-pair ratios
+                    pairs = []
+                    for _ in range(args.pairs):
+                        w1 = wpt_runs(sc, 1, 2)["samples_per_s"]
+                        m1 = run_mitsuba(ndf, args.spp, res, 1, Path(tmp) / "pair.exr", "llvm_ad_rgb")["samples_per_s"]
+                        pairs.append(w1 / m1)
+                    row["pairs"] = pairs
             rows.append(row)
 
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -201,11 +215,17 @@ def main():
                     continue
                 m = r[variant]
                 ratio_s = w["samples_per_s"] / m["samples_per_s"]
+                if variant == "llvm_ad_rgb" and r.get("pairs"):
+                    ratio_s = float(np.median(r["pairs"]))
                 # RMSE at equal time T: RMSE(spp) * sqrt(t(spp) / T); same spp here, so the ratio is
                 # (RMSE_wpt / RMSE_mi) * sqrt(t_wpt / t_mi)
                 eq = (w["rmse"] / m["rmse"]) * np.sqrt(w["seconds"] / float(np.median(m["seconds"])))
                 print(f"{r['ndf']:9} {'mitsuba ' + variant.split('_')[0]:14} {m['samples_per_s'] / 1e6:10.3f} "
                       f"{m['rmse']:9.5f} {ratio_s:16.2f}x {eq:25.2f}x")
+        pr = [f"{r['ndf']} " + ", ".join(f"{x:.2f}" for x in r["pairs"]) for r in rows if r.get("pairs")]
+        if pr:
+            print("wpt/mi llvm samples/s is the median of alternated pairs (one wpt render, one Mitsuba render): "
+                  + "; ".join(pr) + ". The other ratios compare medians taken minutes apart.")
     else:
         print("\nMitsuba 3 not installed (pip install -e '.[bench]'): no side-by-side figures")
 

@@ -227,6 +227,29 @@ def _convex_scene():
     return ms, meshes, acc_data, acc_data.upload("cpu"), {int(m): j for j, m in enumerate(acc_data.inst_mesh)}
 
 
+@wp.kernel(enable_backward=False)
+def _inst_roots(acc: Accel, out: wp.array(dtype=int)):
+    j = wp.tid()
+    out[j] = insts_of(acc)[j].root
+
+
+def test_instance_roots():
+    """A BLAS whose root node has one child starts at that child (the quad's one leaf: a leaf
+    ref < 0), any other at its root (0), as uploaded; the traversal from there answers as before
+    (the agreement tests above include a quad)."""
+    ms, meshes, acc_data, acc, inst_of = _convex_scene()
+    out = wp.zeros(len(acc_data.inst_node0), dtype=int)
+    wp.launch(_inst_roots, dim=len(out), inputs=[acc, out])
+    roots = out.numpy()
+    for i, name in enumerate(ms):
+        j = inst_of[i]
+        ch = acc_data.node_child[acc_data.inst_node0[j]]
+        used = ch != -1  # empty slots
+        assert roots[j] == (ch[np.argmax(used)] if used.sum() == 1 else 0), name
+    assert roots[inst_of[list(ms).index("quad")]] < 0  # its one leaf
+    assert roots[inst_of[list(ms).index("sphere")]] == 0
+
+
 def test_convexity_classes():
     for name, ((v, f), want) in _convex_meshes().items():
         assert convexity(v, f) == want, name

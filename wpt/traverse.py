@@ -12,9 +12,10 @@ one origin together.
 Traversal: the top-level BVH over instance boxes and each instance's bottom-level BVH (4-wide
 nodes, :class:`Node`) are walked nearest child first on one 64-entry stack of (node, entry
 distance) that skips entries beyond the current hit (an instance is entered when its marked
-entry is popped, unless the ray misses the instance's outer bounding ball, or -- any-hit
-queries -- is known to be occluded by reaching its inner ball: :func:`_ball_test`,
-:func:`wpt.accel.bounding_balls`). On a closed convex mesh a closest-hit ray that reaches the
+entry is popped, at its BLAS's root or that root's only child (``Inst.root``), unless the ray
+misses the instance's outer bounding ball, or -- any-hit queries -- is known to be occluded by
+reaching its inner ball: :func:`_ball_test`, :func:`wpt.accel.bounding_balls`; an instance
+without an inner ball gets no ball test). On a closed convex mesh a closest-hit ray that reaches the
 inner ball finds its entry triangle by walking over the mesh's triangles instead
 (:func:`_surface_walk`), and a ray whose origin lies in front of one of its face planes and
 that points away from that plane skips it (:func:`_leaves_convex`). The arrays are reached

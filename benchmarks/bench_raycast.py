@@ -22,6 +22,7 @@ Machines are noisy: compare the columns of one run (they are measured alternatel
 from __future__ import annotations
 
 import argparse
+import atexit
 import os
 import shutil
 import subprocess
@@ -194,6 +195,7 @@ class NativeEmbree:
 
     def __init__(self, folder, exe, V, F):
         self.folder, self.exe = folder, exe
+        atexit.register(shutil.rmtree, folder, True)
         self.mesh = os.path.join(folder, "mesh.bin")
         with open(self.mesh, "wb") as f:
             f.write(np.array([len(V), len(F)], np.uint32).tobytes())
@@ -215,23 +217,21 @@ class NativeEmbree:
             return None, "Embree 3 headers or library not found (apt install libembree-dev)"
         return cls(folder, exe, V, F), ""
 
-    def cast(self, name, o, d, tm, threads, rounds):
-        """(median seconds over ``rounds``, faces or occlusion) of one batch on ``threads``."""
+    def cast(self, name, o, d, tm, threads):
+        """(seconds, faces or occlusion) of one batch on ``threads`` (the batch is written to the
+        folder once per name; the scene build is not timed)."""
         rays = os.path.join(self.folder, f"{name}.rays")
         out = os.path.join(self.folder, f"{name}.out")
         n = len(o)
-        with open(rays, "wb") as f:
-            f.write(np.array([n], np.uint32).tobytes())
-            f.writelines(np.ascontiguousarray(a, np.float32).tobytes()
-                         for a in (o, d, np.full(n, 1e30, np.float32) if tm is None else tm))
+        if not os.path.exists(rays):
+            with open(rays, "wb") as f:
+                f.write(np.array([n], np.uint32).tobytes())
+                f.writelines(np.ascontiguousarray(a, np.float32).tobytes()
+                             for a in (o, d, np.full(n, 1e30, np.float32) if tm is None else tm))
         mode = "closest" if tm is None else "occluded"
-        r = subprocess.run([self.exe, self.mesh, rays, mode, str(threads), str(rounds), out],
+        r = subprocess.run([self.exe, self.mesh, rays, mode, str(threads), "1", out],
                            capture_output=True, text=True, check=True)
-        secs = [float(x) for x in r.stdout.split()]
-        return float(np.median(secs)), np.fromfile(out, np.int32)
-
-    def close(self):
-        shutil.rmtree(self.folder, ignore_errors=True)
+        return float(r.stdout.split()[0]), np.fromfile(out, np.int32)
 
 
 def embree_cast(sc, o, d, tm, threads):
@@ -294,7 +294,7 @@ def main():
     for name, (o, d, tm) in data.items():
         n = len(o)
         res = {}
-        times = {(e, th): [] for e in ("wpt", "warp") for th in (1, 2)}
+        times = {(e, th): [] for e in ("wpt", "warp", "embree", "native") for th in (1, 2)}
         for _ in range(args.rounds):
             for th in (1, 2):
                 for eng in ("wpt", "warp"):
@@ -310,19 +310,16 @@ def main():
                          1024 // PACKET if k is wpt_packet else 1024)
                     times[(eng, th)].append(cast(k, target, o, d, tm, th, outs, n // PACKET if k is wpt_packet else n))
                     res[eng] = [x.numpy() for x in outs]
-        emb = ""
-        if esc is not None:
-            et = {1: [], 2: []}
-            for _ in range(args.rounds):
-                for th in (1, 2):
+                # the Embree engines in the same rounds, so that the machine's drift hits all alike
+                if esc is not None:
                     sec, ef, et_t = embree_cast(esc, o, d, tm, th)
-                    et[th].append(sec)
-            emb = f" {n / np.median(et[1]) / 1e6:9.2f} {n / np.median(et[2]) / 1e6:9.2f}"
-            res["embree"] = [ef, et_t]
-        if native is not None:
-            secs = {th: native.cast(name, o, d, tm, th, args.rounds) for th in (1, 2)}
-            emb += f" {n / secs[1][0] / 1e6:9.2f} {n / secs[2][0] / 1e6:9.2f}"
-            res["native"] = secs[1][1]
+                    times[("embree", th)].append(sec)
+                    res["embree"] = [ef, et_t]
+                if native is not None:
+                    sec, res["native"] = native.cast(name, o, d, tm, th)
+                    times[("native", th)].append(sec)
+        emb = "".join(f" {n / np.median(times[(e, th)]) / 1e6:9.2f}" for e, on in (("embree", esc), ("native", native))
+                      if on is not None for th in (1, 2))
         med = {key: n / np.median(v) / 1e6 for key, v in times.items()}
         if tm is None:
             fa, ta = res["wpt"]
@@ -349,10 +346,8 @@ def main():
     print("M rays/s, medians of", args.rounds, "rounds; wpt/warp = median per-round ratio at 1 thread"
           + ("; embree: embreex single-ray queries on the merged triangles" if esc is not None else
              "; embreex not installed (pip install -e '.[bench]'): no embreex columns")
-          + ("; native: Embree's rtcIntersect1/rtcOccluded1 in C++ (benchmarks/embree_native.cpp), "
-             "a median of as many rounds in one process" if native is not None else f"; no native Embree: {why}"))
-    if native is not None:
-        native.close()
+          + ("; native: Embree's rtcIntersect1/rtcOccluded1 in C++ (benchmarks/embree_native.cpp)"
+             if native is not None else f"; no native Embree: {why}"))
 
 
 if __name__ == "__main__":

@@ -18,7 +18,9 @@ from wpt.bsdf import make_bsdf
 from wpt.ndf import NDFS, REGISTRY, SAMPLERS
 
 _NDFS = [REGISTRY[n] for n in NDFS]
-_eval_f, _pdf_f, _sample_f, (_ndf_d, _ndf_lambda, _ndf_sample, _ndf_pdf) = make_bsdf(_NDFS)
+_FNS = make_bsdf(_NDFS)
+_eval_f, _pdf_f, _sample_f = _FNS.eval_f, _FNS.pdf_f, _FNS.sample_f
+_ndf_d, _ndf_lambda, _ndf_sample, _ndf_pdf = _FNS.ndf
 
 wp.set_module_options({"enable_backward": False})
 

@@ -38,13 +38,14 @@ to [0.1, 0.9]) and cosine sampling otherwise; the pdf is the mixture's.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import warp as wp
 
 from wpt import _warp, tables
 from wpt.errors import WptError, unknown_choice
+from wpt.ndf._common import dcos_density, vndf_density
 from wpt.shading import (
     DELTA_ALPHA,
     INV_PI,
@@ -91,8 +92,24 @@ def _lerp_es(tab: wp.array2d(dtype=Any), row: int, mu: Any):
     return (type(mu)(1.0) - f) * tab[row, tables.TAB_ES + i] + f * tab[row, tables.TAB_ES + i + 1]
 
 
+class BsdfFunctions(NamedTuple):
+    """What :func:`make_bsdf` generates. ``eval_f``, ``pdf_f``, ``eval_pdf_f`` (both in one pass)
+    and ``sample_f`` take (wo, wi or u0, u1, mats, m, tab); ``eval_pdf_lo`` and ``sample_lo`` are
+    the same two with ``lambda_o(wo, mats, m, tab)`` passed in after wi or u1, for a caller that
+    evaluates and samples at one wo. ``ndf`` holds the NDF dispatchers (d, lambda, sample, pdf)."""
+
+    eval_f: Any
+    pdf_f: Any
+    eval_pdf_f: Any
+    sample_f: Any
+    lambda_o: Any
+    eval_pdf_lo: Any
+    sample_lo: Any
+    ndf: tuple
+
+
 def make_bsdf(ndfs, kinds=(KIND_CONDUCTOR, KIND_PLASTIC, KIND_DIFFUSE, KIND_COAT)):
-    """Warp functions ``(eval_f, pdf_f, sample_f)`` for the given NDF bundles and material kinds.
+    """The Warp functions (:class:`BsdfFunctions`) for the given NDF bundles and material kinds.
 
     ``ndfs`` is a list of :class:`wpt.ndf.Ndf`; a material's ``M_NDF`` column indexes it. Kinds not
     listed and NDFs not given are not compiled in (static dispatch, ``wp.static``).
@@ -152,23 +169,6 @@ def make_bsdf(ndfs, kinds=(KIND_CONDUCTOR, KIND_PLASTIC, KIND_DIFFUSE, KIND_COAT
         return r
 
     @wp.func
-    def g2(masking: int, ndf: int, wo: Any, wi: Any, wm: Any, alpha: Any, tab: wp.array2d(dtype=Any), row: int):
-        zero = type(alpha)(0.0)
-        one = type(alpha)(1.0)
-        two = type(alpha)(2.0)
-        do = wp.dot(wo, wm)
-        di = wp.dot(wi, wm)
-        if do <= zero or di <= zero:  # guard: g2-backfacing
-            return zero
-        if masking == MASK_VCAV:
-            return wp.min(one, wp.min(two * wm[2] * wo[2] / do, two * wm[2] * wi[2] / do))
-        lo = ndf_lambda(ndf, wo, alpha, tab, row)
-        li = ndf_lambda(ndf, wi, alpha, tab, row)
-        if masking == MASK_SEP:
-            return one / ((one + lo) * (one + li))
-        return one / (one + lo + li)
-
-    @wp.func
     def fresnel(kind: int, mode: int, cos_d: Any, mats: wp.array2d(dtype=Any), m: int, like: Any):
         """RGB Fresnel of the specular lobe: conductor (eta, k), F = 1, or dielectric (coat)."""
         one = type(cos_d)(1.0)
@@ -180,42 +180,67 @@ def make_bsdf(ndfs, kinds=(KIND_CONDUCTOR, KIND_PLASTIC, KIND_DIFFUSE, KIND_COAT
         return type(like)(f, f, f)
 
     @wp.func
-    def spec_eval(kind: int, wo: Any, wi: Any, mats: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
-        """Rough specular lobe f cos_i (kind conductor or coat); 0 for delta lobes."""
-        zero = type(wo[0])(0.0)
-        res = type(wo)(zero, zero, zero)
-        alpha = mats[m, M_ALPHA]
-        if alpha < type(alpha)(DELTA_ALPHA) or wo[2] <= zero or wi[2] <= zero:  # guard: spec-eval-delta-horizon
-            return res
-        wm = half_vector(wo, wi)
-        if wm[2] <= zero:  # guard: spec-eval-wm-below
-            return res
-        ndf = int(mats[m, M_NDF])
-        dm = ndf_d(ndf, wm, alpha, tab, m)
-        if dm <= zero:  # guard: spec-eval-d-zero
-            return res
-        g = g2(int(mats[m, M_MASKING]), ndf, wo, wi, wm, alpha, tab, m)
-        f = fresnel(kind, int(mats[m, M_FRESNEL]), wp.dot(wo, wm), mats, m, wo)
-        return f * (dm * g / (type(alpha)(4.0) * wo[2]))
+    def ndf_density(i: int, sampler: int, wo: Any, wm: Any, dm: Any, lam_o: Any):
+        """``ndf_pdf`` from D(wm) and Lambda(wo) already at hand (the same dispatch)."""
+        vndf = False
+        for j in range(wp.static(n_ndf)):
+            if i == wp.static(j):
+                vndf = wp.static(vndf_ndfs[j])
+        if vndf and sampler == SAMPLER_VNDF:
+            return vndf_density(wo, wm, dm, lam_o)
+        return dcos_density(wm, dm)
 
     @wp.func
-    def spec_pdf(sampler: int, wo: Any, wi: Any, mats: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
+    def spec_eval_pdf(kind: int, sampler: int, wo: Any, wi: Any, lo: Any, mats: wp.array2d(dtype=Any), m: int,
+                      tab: wp.array2d(dtype=Any)):
+        """Rough specular lobe (kind conductor or coat): (f cos_i, density of its sampler at wi),
+        sharing the half vector and D(wm); ``lo`` is :func:`lambda_o`'s Lambda(wo). (0, 0) for
+        delta lobes.
+
+        G2 is the material's masking: height-correlated 1/(1 + Lambda_o + Lambda_i), separable
+        G1(wo) G1(wi), or the V-cavity min(1, 2 cos_m cos_o/(wo.wm), 2 cos_m cos_i/(wo.wm)); all
+        vanish unless wo.wm > 0 and wi.wm > 0."""
         zero = type(wo[0])(0.0)
+        one = type(wo[0])(1.0)
+        two = type(wo[0])(2.0)
+        res = type(wo)(zero, zero, zero)
         alpha = mats[m, M_ALPHA]
-        if alpha < type(alpha)(DELTA_ALPHA) or wo[2] <= zero or wi[2] <= zero:  # guard: spec-pdf-delta-horizon
-            return zero
+        if alpha < type(alpha)(DELTA_ALPHA) or wo[2] <= zero or wi[2] <= zero:  # guard: spec-delta-horizon
+            return res, zero
+        hemi = sampler == SAMPLER_COSINE or sampler == SAMPLER_UNIFORM
+        pdf = zero
         if sampler == SAMPLER_COSINE:
-            return cosine_hemisphere_pdf(wi)
+            pdf = cosine_hemisphere_pdf(wi)
         if sampler == SAMPLER_UNIFORM:
-            return uniform_hemisphere_pdf(wi)
+            pdf = uniform_hemisphere_pdf(wi)
         wm = half_vector(wo, wi)
         do = wp.dot(wo, wm)
-        if do <= zero:  # guard: spec-pdf-backfacing
-            return zero
-        r = ndf_pdf(int(mats[m, M_NDF]), sampler, wo, wm, alpha, tab, m) / (type(alpha)(4.0) * do)
-        if wp.isinf(r):  # guard: spec-pdf-overflow (wo.wm ~1e-38: pdf/(4 wo.wm) exceeds float32; sample_f rejects 0)
-            return zero
-        return r
+        # wm below the horizon or facing away from wo: no reflection there, and no density of a
+        # microfacet sampler (D = 0 below the horizon, chi+(wo.wm) in both densities)
+        if wm[2] <= zero or do <= zero:  # guard: spec-wm-backfacing
+            return res, pdf
+        ndf = int(mats[m, M_NDF])
+        masking = int(mats[m, M_MASKING])
+        dm = ndf_d(ndf, wm, alpha, tab, m)
+        if not hemi:
+            pdf = ndf_density(ndf, sampler, wo, wm, dm, lo) / (type(alpha)(4.0) * do)
+            if wp.isinf(pdf):  # guard: spec-pdf-overflow (wo.wm ~1e-38: pdf/(4 wo.wm) exceeds float32; sample_f rejects 0)
+                pdf = zero
+        if dm <= zero:  # guard: spec-eval-d-zero
+            return res, pdf
+        g = zero
+        di = wp.dot(wi, wm)
+        if di > zero:  # guard: g2-backfacing
+            if masking == MASK_VCAV:
+                g = wp.min(one, wp.min(two * wm[2] * wo[2] / do, two * wm[2] * wi[2] / do))
+            else:
+                li = ndf_lambda(ndf, wi, alpha, tab, m)
+                if masking == MASK_SEP:
+                    g = one / ((one + lo) * (one + li))
+                else:
+                    g = one / (one + lo + li)
+        f = fresnel(kind, int(mats[m, M_FRESNEL]), do, mats, m, wo)
+        return f * (dm * g / (type(alpha)(4.0) * wo[2])), pdf
 
     @wp.func
     def spec_sample_dir(sampler: int, wo: Any, u1: Any, u2: Any, mats: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
@@ -243,51 +268,74 @@ def make_bsdf(ndfs, kinds=(KIND_CONDUCTOR, KIND_PLASTIC, KIND_DIFFUSE, KIND_COAT
         return _vec(mats, m, M_BASE, wo) * scale
 
     @wp.func
-    def eval_f(wo: Any, wi: Any, mats: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
-        """f(wo, wi) |cos theta_i| (non-delta part), RGB."""
+    def lambda_o(wo: Any, mats: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
+        """Lambda(wo) of the material's rough specular lobe where its G2 or its visible-normal
+        density needs it (0 otherwise): the one term of ``eval_pdf_lo`` and ``sample_lo`` that
+        depends on wo alone, so that a path vertex computes it once for its light sample and its
+        BSDF sample."""
         zero = type(wo[0])(0.0)
-        res = type(wo)(zero, zero, zero)
-        if wo[2] <= zero or wi[2] <= zero or m == -1 - tag:  # guard: eval-horizon  # tag: see wpt._warp.config_tag
-            return res
         kind = int(mats[m, M_KIND])
-        if wp.static(has_diffuse):
-            if kind == KIND_DIFFUSE:
-                return _vec(mats, m, M_BASE, wo) * (wi[2] * type(wo[0])(INV_PI))
-        if wp.static(has_conductor):
-            if kind == KIND_CONDUCTOR or kind == KIND_COAT:
-                return spec_eval(kind, wo, wi, mats, m, tab)
-        if wp.static(has_plastic):
-            if kind == KIND_PLASTIC:
-                return spec_eval(KIND_COAT, wo, wi, mats, m, tab) + plastic_base(wo, wi, mats, m, tab)
-        return res
+        alpha = mats[m, M_ALPHA]
+        if kind == KIND_DIFFUSE or alpha < type(alpha)(DELTA_ALPHA):
+            return zero
+        if int(mats[m, M_MASKING]) != MASK_VCAV or int(mats[m, M_SAMPLER]) == SAMPLER_VNDF:
+            return ndf_lambda(int(mats[m, M_NDF]), wo, alpha, tab, m)
+        return zero
 
     @wp.func
-    def pdf_f(wo: Any, wi: Any, mats: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
-        """Density of ``sample_f`` at wi (non-delta part), per unit solid angle."""
+    def eval_pdf_f(wo: Any, wi: Any, mats: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
+        """(f(wo, wi) |cos theta_i|, density of ``sample_f`` at wi per unit solid angle), the
+        non-delta parts, RGB and scalar, in one pass (the half vector and D found once)."""
+        return eval_pdf_lo(wo, wi, lambda_o(wo, mats, m, tab), mats, m, tab)
+
+    @wp.func
+    def eval_pdf_lo(wo: Any, wi: Any, lo: Any, mats: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
+        """``eval_pdf_f`` with ``lo`` = lambda_o(wo, ...) given."""
         zero = type(wo[0])(0.0)
-        if wo[2] <= zero or wi[2] <= zero:  # guard: pdf-horizon
-            return zero
+        one = type(wo[0])(1.0)
+        res = type(wo)(zero, zero, zero)
+        if wo[2] <= zero or wi[2] <= zero or m == -1 - tag:  # guard: eval-pdf-horizon  # tag: see wpt._warp.config_tag
+            return res, zero
         kind = int(mats[m, M_KIND])
         sampler = int(mats[m, M_SAMPLER])
         if wp.static(has_diffuse):
             if kind == KIND_DIFFUSE:
-                return cosine_hemisphere_pdf(wi)
+                return _vec(mats, m, M_BASE, wo) * (wi[2] * type(wo[0])(INV_PI)), cosine_hemisphere_pdf(wi)
         if wp.static(has_conductor):
             if kind == KIND_CONDUCTOR or kind == KIND_COAT:
-                return spec_pdf(sampler, wo, wi, mats, m, tab)
+                return spec_eval_pdf(kind, sampler, wo, wi, lo, mats, m, tab)
         if wp.static(has_plastic):
             if kind == KIND_PLASTIC:
+                fs, ps = spec_eval_pdf(KIND_COAT, sampler, wo, wi, lo, mats, m, tab)
+                f = fs + plastic_base(wo, wi, mats, m, tab)
                 hemi = sampler == SAMPLER_COSINE or sampler == SAMPLER_UNIFORM
                 if hemi and mats[m, M_ALPHA] >= type(zero)(DELTA_ALPHA):
-                    return spec_pdf(sampler, wo, wi, mats, m, tab)
+                    return f, ps
                 p = plastic_spec_prob(wo, mats, m, tab)
-                return p * spec_pdf(sampler, wo, wi, mats, m, tab) + (type(p)(1.0) - p) * cosine_hemisphere_pdf(wi)
-        return zero
+                return f, p * ps + (one - p) * cosine_hemisphere_pdf(wi)
+        return res, zero
+
+    @wp.func
+    def eval_f(wo: Any, wi: Any, mats: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
+        """f(wo, wi) |cos theta_i| (non-delta part), RGB."""
+        f, p = eval_pdf_f(wo, wi, mats, m, tab)
+        return f
+
+    @wp.func
+    def pdf_f(wo: Any, wi: Any, mats: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
+        """Density of ``sample_f`` at wi (non-delta part), per unit solid angle."""
+        f, p = eval_pdf_f(wo, wi, mats, m, tab)
+        return p
 
     @wp.func
     def sample_f(wo: Any, u0: Any, u1: Any, mats: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
         """Sample wi: returns (wi, weight = f |cos_i| / pdf, pdf, is_delta). A failed sample has
         wi = 0, weight 0, pdf 0. A delta sample has pdf 0, is_delta 1 and weight F."""
+        return sample_lo(wo, u0, u1, lambda_o(wo, mats, m, tab), mats, m, tab)
+
+    @wp.func
+    def sample_lo(wo: Any, u0: Any, u1: Any, lo: Any, mats: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
+        """``sample_f`` with ``lo`` = lambda_o(wo, ...) given."""
         zero = type(wo[0])(0.0)
         one = type(wo[0])(1.0)
         nothing = type(wo)(zero, zero, zero)
@@ -332,13 +380,14 @@ def make_bsdf(ndfs, kinds=(KIND_CONDUCTOR, KIND_PLASTIC, KIND_DIFFUSE, KIND_COAT
                 wi = sample_cosine_hemisphere(u, u1, wo)
             if wi[2] <= zero:  # guard: sample-below
                 return nothing, nothing, zero, 0
-            pdf = pdf_f(wo, wi, mats, m, tab)
+            f, pdf = eval_pdf_lo(wo, wi, lo, mats, m, tab)
             if pdf <= zero:  # guard: sample-pdf-zero
                 return nothing, nothing, zero, 0
-            return wi, eval_f(wo, wi, mats, m, tab) / pdf, pdf, 0
+            return wi, f / pdf, pdf, 0
         return nothing, nothing, zero, 0
 
-    return eval_f, pdf_f, sample_f, (ndf_d, ndf_lambda, ndf_sample, ndf_pdf)
+    return BsdfFunctions(eval_f, pdf_f, eval_pdf_f, sample_f, lambda_o, eval_pdf_lo, sample_lo,
+                         (ndf_d, ndf_lambda, ndf_sample, ndf_pdf))
 
 
 # ---------------------------------------------------------------------------------------------

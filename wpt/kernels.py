@@ -48,6 +48,12 @@ def _power(a: float, b: float):
     return r * r / (1.0 + r * r)
 
 
+@wp.func
+def _finite(x: float):
+    """Neither inf nor NaN (a NaN fails every comparison); inline, where ``wp.isfinite`` is a call."""
+    return wp.abs(x) <= 3.4028234663852886e38
+
+
 def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool = True, packets: bool = True):
     """Build the path-tracing kernel for one scene configuration (see the module docstring).
 
@@ -56,7 +62,8 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
     ``packets`` (and ``own_accel``) the camera rays of a pixel's pass are traced as one packet
     (:func:`wpt.traverse.closest_hit_packet`); the hits are the single rays' either way.
     """
-    eval_f, pdf_f, sample_f, _ = make_bsdf(ndfs, kinds)
+    fns = make_bsdf(ndfs, kinds)
+    lambda_o, eval_pdf_lo, sample_lo = fns.lambda_o, fns.eval_pdf_lo, fns.sample_lo
     both = bool(has_area and has_env)
     packets = bool(packets and own_accel)
     tag = _warp.config_tag("path", [n.name for n in ndfs], tuple(kinds), has_area, has_env, own_accel, packets)
@@ -113,9 +120,7 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
     def path_kernel(
         acc: Accel,
         mesh: wp.uint64,
-        face_idx: wp.array(dtype=wp.vec3i),
-        face_n: wp.array(dtype=wp.vec3),
-        normals: wp.array(dtype=wp.vec3),
+        face_shade: wp.array2d(dtype=wp.vec3),
         face_mat: wp.array(dtype=int),
         mats: wp.array2d(dtype=float),
         tab: wp.array2d(dtype=float),
@@ -228,11 +233,11 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
                                 radiance += wp.cw_mul(beta, light_le[k]) * w
                         break
                     # surface hit: geometry and shading frame
-                    fi = face_idx[qface]
                     p = ro + rd * qt
-                    ng = face_n[qface]
+                    ng = face_shade[qface, 3]
                     nf = ng  # winding orientation, for skip_for
-                    ns = wp.normalize(normals[fi[0]] * qu + normals[fi[1]] * qv + normals[fi[2]] * (1.0 - qu - qv))
+                    ns = wp.normalize(face_shade[qface, 0] * qu + face_shade[qface, 1] * qv
+                                      + face_shade[qface, 2] * (1.0 - qu - qv))
                     if wp.dot(ng, rd) > 0.0:
                         ng = -ng
                         ns = -ns
@@ -242,6 +247,7 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
                         break
                     t, b = onb_from_normal(ns)
                     wo = to_local(-rd, t, b, ns)
+                    lam_o = lambda_o(wo, mats, m, tab)  # shared by the light and BSDF samples
                     eps = 1.0e-4 * (1.0 + wp.max(wp.abs(p[0]), wp.max(wp.abs(p[1]), wp.abs(p[2]))))
                     # next-event estimation
                     if mat_delta[m] == 0:
@@ -299,13 +305,12 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
                             o = p + ng * wp.where(wp.dot(wd, ng) > 0.0, eps, -eps)
                             n_rays += wp.int64(1)
                             if not occluded(acc, mesh, o, wd, reach, skip_for(acc, qinst, nf, wd)):
-                                f = eval_f(wo, wl, mats, m, tab)
-                                bp = pdf_f(wo, wl, mats, m, tab)
+                                f, bp = eval_pdf_lo(wo, wl, lam_o, mats, m, tab)
                                 radiance += wp.cw_mul(beta, wp.cw_mul(f, le)) * (_power(lpdf, bp) / lpdf)
                     # BSDF sampling
                     u0 = wp.randf(rng)
                     u1b = wp.randf(rng)
-                    wi, weight, pdf, delta = sample_f(wo, u0, u1b, mats, m, tab)
+                    wi, weight, pdf, delta = sample_lo(wo, u0, u1b, lam_o, mats, m, tab)
                     if pdf <= 0.0 and delta == 0:
                         break
                     beta = wp.cw_mul(beta, weight)
@@ -320,7 +325,7 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
                         if wp.randf(rng) >= qc:
                             break
                         beta = beta / qc
-                ok = wp.isfinite(radiance[0]) and wp.isfinite(radiance[1]) and wp.isfinite(radiance[2])
+                ok = _finite(radiance[0]) and _finite(radiance[1]) and _finite(radiance[2])
                 if ok:
                     sum_l += radiance
                     sum_l2 += wp.cw_mul(radiance, radiance)

@@ -197,9 +197,10 @@ class Renderer:
             self.mesh = wp.Mesh(points=wp.array(V, dtype=wp.vec3, device=dev), indices=wp.array(F.reshape(-1), dtype=int, device=dev))
             self.mesh_id = self.mesh.id
             self.acc = Accel()
-        self.face_idx = wp.array(F, dtype=wp.vec3i, device=dev)
-        self.face_n = wp.array(fn.astype(np.float32), dtype=wp.vec3, device=dev)
-        self.normals = wp.array(np.concatenate(norms).astype(np.float32), dtype=wp.vec3, device=dev)
+        # per face (slot): its corners' vertex normals and its winding normal, one record, so that
+        # a hit's shading frame takes one indexed read instead of face -> vertices -> normals
+        shade = np.concatenate([np.concatenate(norms)[F], fn[:, None, :]], axis=1)
+        self.face_shade = wp.array(shade.astype(np.float32), dtype=wp.vec3, device=dev)
         self.face_mat = wp.array(fmat, dtype=int, device=dev)
 
         recs, rows, delta = [], [], []
@@ -234,7 +235,7 @@ class Renderer:
             self.kernel,
             dim=count,
             inputs=[
-                self.acc, self.mesh_id, self.face_idx, self.face_n, self.normals, self.face_mat, self.mats, self.tab, self.mat_delta,
+                self.acc, self.mesh_id, self.face_shade, self.face_mat, self.mats, self.tab, self.mat_delta,
                 self.light_p0, self.light_e1, self.light_e2, self.light_n, self.light_le, self.light_cdf,
                 self.light_area, wp.vec3(*s.env_radiance), wp.vec3(*o), wp.vec3(*f), wp.vec3(*r), wp.vec3(*u),
                 th, self.width, self.height, offset, s0, s1, self.spp_stride, int(s.seed), int(s.max_depth),

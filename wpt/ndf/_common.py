@@ -45,32 +45,46 @@ def tabulated_lambda(w: Any, alpha: Any, tab: wp.array2d(dtype=Any), row: int):
     return wp.min(one / g - one, type(alpha)(LAMBDA_MAX))  # guard: tab-lambda-max
 
 
+@wp.func
+def vndf_density(wo: Any, wm: Any, dm: Any, lam_o: Any):
+    """The visible-normal density D_wo(wm) = G1(wo) max(0, wo.wm) D(wm) / cos(theta_o) (Heitz &
+    d'Eon 2014) from D(wm) and Lambda(wo), so that a caller holding both (the BRDF's joint eval
+    and pdf) does not compute them again."""
+    zero = type(dm)(0.0)
+    one = type(dm)(1.0)
+    cos_o = wo[2]
+    dot = wp.dot(wo, wm)
+    if cos_o <= zero or dot <= zero:  # guard: pdf-vndf-backfacing
+        return zero
+    g1 = one / (one + lam_o)
+    return g1 * dot * dm / cos_o
+
+
+@wp.func
+def dcos_density(wm: Any, dm: Any):
+    """The density D(wm) cos(theta_m) of the closed-form samplers, from D(wm)."""
+    if wm[2] <= type(dm)(0.0):  # guard: pdf-dcos-below
+        return type(dm)(0.0)
+    return dm * wm[2]
+
+
 def make_pdf_vndf(d, smith_lambda):
-    """pdf of the visible-normal distribution D_wo(wm) = G1(wo) max(0, wo.wm) D(wm) / cos(theta_o)
-    (Heitz & d'Eon 2014), written in terms of the NDF's own D and Lambda so they cannot drift."""
+    """pdf of the visible-normal distribution (:func:`vndf_density`), written in terms of the
+    NDF's own D and Lambda so they cannot drift."""
 
     @wp.func
     def pdf_vndf(wo: Any, wm: Any, alpha: Any, tab: wp.array2d(dtype=Any), row: int):
-        zero = type(alpha)(0.0)
-        one = type(alpha)(1.0)
-        cos_o = wo[2]
-        dot = wp.dot(wo, wm)
-        if cos_o <= zero or dot <= zero:  # guard: pdf-vndf-backfacing
-            return zero
-        g1 = one / (one + smith_lambda(wo, alpha, tab, row))
-        return g1 * dot * d(wm, alpha, tab, row) / cos_o
+        return vndf_density(wo, wm, d(wm, alpha, tab, row), smith_lambda(wo, alpha, tab, row))
 
     return pdf_vndf
 
 
 def make_pdf_dcos(d):
-    """pdf of D(wm) cos(theta_m) sampling: D(wm) cos(theta_m), for the closed-form samplers."""
+    """pdf of D(wm) cos(theta_m) sampling (:func:`dcos_density`), for the closed-form samplers."""
 
     @wp.func
     def pdf_dcos(wo: Any, wm: Any, alpha: Any, tab: wp.array2d(dtype=Any), row: int):
-        if wm[2] <= type(alpha)(0.0):  # guard: pdf-dcos-below
-            return type(alpha)(0.0)
-        return d(wm, alpha, tab, row) * wm[2]
+        return dcos_density(wm, d(wm, alpha, tab, row))
 
     return pdf_dcos
 

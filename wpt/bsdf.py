@@ -318,13 +318,13 @@ def make_bsdf(ndfs, kinds=(KIND_CONDUCTOR, KIND_PLASTIC, KIND_DIFFUSE, KIND_COAT
     @wp.func
     def eval_f(wo: Any, wi: Any, mats: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
         """f(wo, wi) |cos theta_i| (non-delta part), RGB."""
-        f, p = eval_pdf_f(wo, wi, mats, m, tab)
+        f, _p = eval_pdf_f(wo, wi, mats, m, tab)
         return f
 
     @wp.func
     def pdf_f(wo: Any, wi: Any, mats: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
         """Density of ``sample_f`` at wi (non-delta part), per unit solid angle."""
-        f, p = eval_pdf_f(wo, wi, mats, m, tab)
+        _f, p = eval_pdf_f(wo, wi, mats, m, tab)
         return p
 
     @wp.func

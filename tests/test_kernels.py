@@ -11,7 +11,7 @@ from wpt.render import get_kernel, scene_config
 # Source lines that only a given NDF / feature puts into the generated code (Warp copies each
 # Python statement into the C++ as a comment).
 MARKERS = {
-    "beckmann": "wp.erf(cot_t)",  # Beckmann visible-normal inversion
+    "beckmann": "_visible_cdf(x, g, k)",  # Beckmann visible-normal inversion
     "phong": "log1p_(-s2)",  # Blinn-Phong D
     "gaussian": "tab[row, tables.TAB_K]",  # Gaussian normalization
     "trowbridge_reitz": "e = (a * a - one) * c2 + one",  # the ellipsoid form

@@ -9,6 +9,7 @@ they are deterministic and far from float32 rounding. Grids are batched so that 
 launches only a few kernels.
 """
 
+import math
 import zlib
 
 import numpy as np
@@ -20,6 +21,7 @@ import wpt.ndf
 from wpt import _warp
 from wpt.chi2 import chi2_test
 from wpt.errors import WptError
+from wpt.ndf.beckmann import erfcx_
 from wpt.shading import erfinv_
 
 NDFS = wpt.ndf.NDFS
@@ -328,3 +330,28 @@ def test_float32_erfinv_is_accurate():
     ref = np.where(np.abs(xs) > 1e-4, y64.numpy(), np.sqrt(np.pi) / 2 * (xs + np.pi * xs**3 / 12))
     rel = np.abs(y.numpy() - ref) / np.abs(ref)
     assert rel.max() < 3e-7, f"max relative error {rel.max():.3g} at x = {x[np.argmax(rel)]}"
+
+
+@wp.kernel(enable_backward=False)
+def _erfcx_kernel(z: wp.array(dtype=wp.float32), y: wp.array(dtype=wp.float32)):
+    i = wp.tid()
+    y[i] = erfcx_(z[i])
+
+
+def test_float32_erfcx_is_accurate():
+    """wpt.ndf.beckmann.erfcx_ (the fitted exp(z^2) erfc(z) of the Beckmann visible-slope
+    inversion) in float32 against float64 math.erfc(z) exp(z^2) (z <= 25) and the asymptotic
+    series 1/(z sqrt(pi)) (1 - 1/(2z^2) + 3/(4z^4) - 15/(8z^6)) (error < 2e-11 beyond): relative
+    error below 5e-7 (the fit's 8.2e-8 plus float32 rounding; measured 4.4e-7) for all z >= 0."""
+    _warp.init()
+    z = np.concatenate([np.linspace(0, 6, 600_001), np.geomspace(6, 1e7, 20_000)]).astype(np.float32)
+    y = wp.zeros(len(z), dtype=wp.float32)
+    wp.launch(_erfcx_kernel, dim=len(z), inputs=[wp.array(z), y])
+    zs = z.astype(np.float64)
+    small = zs <= 25
+    ref = np.empty_like(zs)
+    ref[small] = np.array([math.erfc(v) for v in zs[small]]) * np.exp(zs[small] ** 2)
+    zl = zs[~small]
+    ref[~small] = 1 / (zl * math.sqrt(math.pi)) * (1 - 1 / (2 * zl**2) + 3 / (4 * zl**4) - 15 / (8 * zl**6))
+    rel = np.abs(y.numpy() / ref - 1)
+    assert rel.max() < 5e-7, f"max relative error {rel.max():.3g} at z = {z[np.argmax(rel)]}"

@@ -375,7 +375,7 @@ GUARD_CASES: dict[str, list[Case]] = {
                                      lambda: sample("beckmann", unit(0.6, 0, 0.8), (0.5, 0.5), 0.5, "vndf"),
                                      lambda w: np.allclose(w, sample("beckmann", unit(0.6, 0, 0.8), (0.5, 0.5), 0.5,
                                                                      "vndf", "float64"), atol=1e-6))],
-    "beckmann-vndf-deriv": [Case("grazing wo (tan = 1000), large slopes: F' = 1 - slope tan < 0, bisection",
+    "beckmann-vndf-deriv": [Case("grazing wo (tan = 1000), large slopes: F' ~ 1 - x tan <= 0, bisection",
                                  lambda: [sample("beckmann", unit(1, 0, 1e-3), (u, 0.5), 1.0, "vndf")
                                           for u in (0.9, 0.99, 0.999)],
                                  lambda ws: all(is_unit(w) and w[2] > 0 for w in ws))],
@@ -385,8 +385,9 @@ GUARD_CASES: dict[str, list[Case]] = {
                                    lambda ws: all(np.allclose(w, sample("beckmann", unit(0.995, 0, 0.0998), (u, 0.5),
                                                                         1.0, "vndf", "float64"), atol=1e-4)
                                                   for w, u in zip(ws, (1e-4, 0.3, 0.999))))],
-    "beckmann-vndf-final": [Case("near-normal wo (cot = 5e4, erf(cot) = 1), u1 = 1: b = 1 is clamped before erfinv",
-                                 lambda: sample("beckmann", unit(2e-5, 0, 1), (1.0, 0.5), 1.0, "vndf"), is_unit)],
+    "beckmann-vndf-lim-x": [Case("near-normal wo (cot = 5e4, erf(cot) = 1), u1 = 1: the bracket ends at XLIM ~ 3.71, "
+                                 "not at cot; a unit normal", lambda: sample("beckmann", unit(2e-5, 0, 1), (1.0, 0.5),
+                                                                             1.0, "vndf"), is_unit)],
     "beckmann-vndf-azimuth": [Case("wo = +z (sin = 0): the azimuth defaults to (1, 0), no 0/0",
                                    lambda: sample("beckmann", Z, (0.3, 0.7), 0.5, "vndf"), is_unit)],
     # --- wpt/ndf/phong.py

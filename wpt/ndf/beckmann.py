@@ -13,17 +13,21 @@ Samplers:
 - ``dcos``: cos(theta_h) = 1/sqrt(1 - alpha^2 ln(1 - u1)) (Mitsuba 3 form, no tan formed),
   phi = 2 pi u2; pdf D cos. ln(1 - u1) is computed as log1p(-u1) with u1 <= 1 - 2^-24.
 - ``vndf``: visible normals after Jakob 2014: stretch wo to alpha = 1, sample the visible-slope
-  CDF  F(b) = 1 + b + tan(theta) exp(-erfinv(b)^2)/sqrt(pi),  b = erf(x) in [-1, erf(cot theta)],
-  invert it with Mitsuba 3's initial guess and **bracketed** Newton steps (at most 8, stopping
-  once the next step is predicted below a quarter ulp (F'' step^2 / 2F'), b is a fixed point or
-  the steps cycle between two values, with bisection when a step leaves the bracket, instead of
-  Mitsuba's 3 unguarded steps; about 3 steps on average), draw y = erfinv(2 u2 - 1),
-  rotate, unstretch (float32 erfinv: Giles 2010, ``wpt.shading.erfinv_``). Normal incidence
-  (sin(theta) < 1e-5) uses the exact 2D Gaussian r = sqrt(-ln(1 - u1)). Deviation: b and
-  2 u2 - 1 are kept 3e-7 inside (-1, 1), which drops visible slopes beyond about 3.7 (relative
-  mass < 1e-6).
+  CDF  F(x) = 1 + erf(x) + tan(theta) exp(-x^2)/sqrt(pi)  on x in [-3.71, cot theta], and
+  invert it with Mitsuba 3's initial guess and **bracketed** Newton steps on the slope x itself
+  (at most 8, stopping once the next step is predicted below a quarter ulp (F'' step^2 / 2F'),
+  x is a fixed point or the steps cycle between two values, with bisection when a step leaves
+  the bracket, instead of Mitsuba's 3 unguarded steps on b = erf(x); about 3 steps on average),
+  draw y = erfinv(2 u2 - 1), rotate, unstretch. Deviations, for speed and precision: the steps
+  are taken on x, not on b, so that a step needs no erfinv; 1 + erf(x) is evaluated as
+  exp(-x^2) erfcx(-x) (no cancellation in the lower tail), with a fitted float32 erfcx
+  (:func:`erfcx_`, relative error < 5e-7; float64 uses erfc); float32 erfinv is Giles 2010
+  (``wpt.shading.erfinv_``). Normal incidence (sin(theta) < 1e-5) uses the exact 2D Gaussian
+  r = sqrt(-ln(1 - u1)). Deviation: x and y are kept within +-erfinv(1 - 5 2^-24) ~ 3.71, which
+  drops visible slopes of relative mass < 1e-6.
 """
 
+import math
 from typing import Any
 
 import warp as wp
@@ -74,7 +78,7 @@ def sample_dcos(wo: Any, u1: Any, u2: Any, alpha: Any, tab: wp.array2d(dtype=Any
     return from_spherical(sin_t, cos_t, type(alpha)(2.0 * PI) * u2, wo)
 
 
-SQRT_PI_4 = 0.25 * PI**0.5
+TWO_SQRT_PI_INV = 2.0 * SQRT_PI_INV
 
 
 @wp.func
@@ -89,9 +93,80 @@ def _quarter_ulp(x: wp.float64):  # noqa: F811 (a Warp overload, chosen by the a
     return x * wp.float64(2.7755575615628914e-17)  # 2^-55
 
 
+#: Coefficients c0..c9 of erfcx(z) = exp(z^2) erfc(z) ~ t (c0 + c1 t + ... + c9 t^9), t = 1/(1 + p z),
+#: p = ERFCX_P, for all z >= 0 (the form of Abramowitz & Stegun 7.1.26, with more terms). Fitted
+#: for this project by least squares in relative error on 40,000 points of t in (0, 1], reweighted
+#: toward minimax: 8.2e-8 in exact arithmetic; c0 = p/sqrt(pi) (erfcx ~ 1/(z sqrt(pi)) as z -> inf).
+ERFCX_P = 0.47047
+ERFCX_C = (0.26543425169851476, 0.26543807196776986, 0.23595363619565188, 0.17830201532252862, 0.0955061398838982,
+           0.017846236190260694, 0.017623754051002576, -0.19899591684191517, 0.16391031877354562,
+           -0.04101858858608014)
+
+
+def _erfinv_f64(y: float) -> float:
+    """erfinv in float64 by Newton on math.erf (for module constants)."""
+    x = 0.0
+    for _ in range(100):
+        x -= (math.erf(x) - y) / (2.0 / math.sqrt(math.pi) * math.exp(-x * x))
+    return x
+
+
+#: The largest visible slope (alpha = 1) the inversion returns, erfinv(1 - 5 2^-24) ~ 3.71: the
+#: bracket [-XLIM, min(cot theta, XLIM)] drops slopes whose relative mass is below 1e-6.
+XLIM = _erfinv_f64(1.0 - 5.0 * 2.0**-24)
+
+
+@wp.func
+def erfcx_(z: wp.float32):
+    """exp(z^2) erfc(z) for z >= 0 in float32, inline (no libm call): :data:`ERFCX_C`, evaluated
+    with Estrin's scheme (four dependent multiplies instead of nine). Relative error below 5e-7
+    (tests/test_ndf.py)."""
+    t = 1.0 / (1.0 + wp.float32(ERFCX_P) * z)
+    t2 = t * t
+    t4 = t2 * t2
+    a0 = wp.float32(wp.static(ERFCX_C[0])) + wp.float32(wp.static(ERFCX_C[1])) * t
+    a1 = wp.float32(wp.static(ERFCX_C[2])) + wp.float32(wp.static(ERFCX_C[3])) * t
+    a2 = wp.float32(wp.static(ERFCX_C[4])) + wp.float32(wp.static(ERFCX_C[5])) * t
+    a3 = wp.float32(wp.static(ERFCX_C[6])) + wp.float32(wp.static(ERFCX_C[7])) * t
+    a4 = wp.float32(wp.static(ERFCX_C[8])) + wp.float32(wp.static(ERFCX_C[9])) * t
+    return t * ((a0 + a1 * t2) + (a2 + a3 * t2) * t4 + a4 * (t4 * t4))
+
+
+@wp.func
+def _visible_cdf(x: wp.float32, g: wp.float32, k: wp.float32):
+    """F(x) = 1 + erf(x) + k exp(-x^2), k = tan(theta)/sqrt(pi), from g = exp(-x^2): erfc(-x) is
+    g erfcx(-x) for x <= 0 and 2 - g erfcx(x) above, so the lower tail has no cancellation."""
+    r = erfcx_(wp.abs(x))
+    if x <= wp.float32(0.0):
+        return g * (r + k)
+    return wp.float32(2.0) - g * (r - k)
+
+
+@wp.func
+def _visible_cdf(x: wp.float64, g: wp.float64, k: wp.float64):  # noqa: F811 (a Warp overload, chosen by the argument's type)
+    """F(x) = 1 + erf(x) + k exp(-x^2), k = tan(theta)/sqrt(pi), from g = exp(-x^2)."""
+    return wp.erfc(-x) + k * g
+
+
+@wp.func
+def _erf_from(z: wp.float32, g: wp.float32):
+    """erf(z) for z >= 0 given g = exp(-z^2): 1 - g erfcx(z)."""
+    return wp.float32(1.0) - g * erfcx_(z)
+
+
+@wp.func
+def _erf_from(z: wp.float64, g: wp.float64):  # noqa: F811 (a Warp overload, chosen by the argument's type)
+    """erf(z) for z >= 0 (g = exp(-z^2) unused)."""
+    return wp.erf(z)
+
+
 @wp.func
 def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any):
-    """Slopes (x, y) of visible normals for alpha = 1, incidence in the xz-plane (Jakob 2014)."""
+    """Slopes (x, y) of visible normals for alpha = 1, incidence in the xz-plane (Jakob 2014).
+
+    x solves F(x) = u1 F(cot theta) for the unnormalized visible-slope CDF F(x) = 1 + erf(x) +
+    tan(theta) exp(-x^2)/sqrt(pi) by Newton's method on x itself (Mitsuba 3 and Jakob iterate on
+    b = erf(x), which costs an erfinv per step); y = erfinv(2 u2 - 1)."""
     zero = type(u1)(0.0)
     one = type(u1)(1.0)
     two = type(u1)(2.0)
@@ -105,44 +180,49 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any):
         return r * wp.cos(phi), r * wp.sin(phi)
     tan_t = sin_t / cos_t
     cot_t = cos_t / sin_t
-    hi = wp.erf(cot_t)
-    lo = -lim
-    target = e1 * (one + hi + type(u1)(SQRT_PI_INV) * tan_t * wp.exp(-cot_t * cot_t))
-    b = wp.clamp(hi - (one + hi) * wp.erf(wp.sqrt(-wp.log(e1))), lo, hi)  # guard: beckmann-vndf-guess
-    b_prev = type(u1)(2.0)  # the b before this one (none yet: outside [-1, 1])
+    k = type(u1)(SQRT_PI_INV) * tan_t
+    g_hi = wp.exp(-cot_t * cot_t)
+    target = e1 * _visible_cdf(cot_t, g_hi, k)
+    lo = type(u1)(-XLIM)
+    hi = wp.min(cot_t, type(u1)(XLIM))  # guard: beckmann-vndf-lim-x
+    # initial guess: Mitsuba 3's b = erf(cot) - (1 + erf(cot)) erf(sqrt(-ln u1)), as a slope;
+    # exp(-sqrt(-ln u1)^2) = u1
+    erf_hi = _erf_from(cot_t, g_hi)
+    b = erf_hi - (one + erf_hi) * _erf_from(wp.sqrt(-wp.log(e1)), e1)
+    x = wp.clamp(erfinv_(wp.clamp(b, -lim, lim)), lo, hi)  # guard: beckmann-vndf-guess
+    x_prev = type(u1)(1.0e30)  # the x before this one (none yet: outside the bracket)
     for _it in range(8):
-        slope = erfinv_(b)
-        g = wp.exp(-slope * slope)
-        value = one + b + type(u1)(SQRT_PI_INV) * tan_t * g - target
+        g = wp.exp(-x * x)
+        value = _visible_cdf(x, g, k) - target
         if value > zero:
-            hi = b
+            hi = x
         elif value < zero:
-            lo = b
+            lo = x
         if value == zero:  # guard: beckmann-vndf-converged
             break
-        # Newton step if it stays in the bracket (a step that rounds to b itself is kept:
-        # converged), else bisection
-        deriv = one - slope * tan_t
-        nb = (lo + hi) * type(u1)(0.5)
+        # Newton step if it stays in the bracket, else bisection; F'(x) = 2/sqrt(pi) g q with
+        # q = 1 - x tan, F''/(2F') = -x - tan/(2q)
+        q = one - x * tan_t
+        deriv = type(u1)(TWO_SQRT_PI_INV) * g * q
+        nx = (lo + hi) * type(u1)(0.5)
         if deriv > zero:  # guard: beckmann-vndf-deriv
-            t = b - value / deriv
+            t = x - value / deriv
             if t >= lo and t <= hi:  # guard: beckmann-vndf-bracket
-                nb = t
-                # Newton's next step would be about F'' step^2 / (2 F'), F'' = -tan erfinv'(b)
-                # = -tan sqrt(pi)/2 / g: below a quarter ulp of t, t is the root (to float32)
-                step = t - b
+                nx = t
+                # Newton's next step would be about |F''/(2F')| step^2: below a quarter ulp of
+                # t, t is the root (to the type's precision)
+                step = t - x
                 ulp4 = _quarter_ulp(wp.max(wp.abs(t), type(u1)(1.0e-3)))
-                if step * step * tan_t * type(u1)(SQRT_PI_4) < ulp4 * g * deriv:
-                    b = t
+                if wp.abs(two * x * q + tan_t) * step * step < two * q * ulp4:
+                    x = t
                     break
-        if nb == b or nb == b_prev:
-            # b is a fixed point (the next steps would compute the same value and step again),
-            # or the steps cycle between two values, both where F's float32 rounding hides the
-            # root's side
+        if nx == x or nx == x_prev:
+            # x is a fixed point (the next steps would compute the same value and step again),
+            # or the steps cycle between two values, both where F's rounding hides the root's side
             break
-        b_prev = b
-        b = nb
-    return erfinv_(wp.clamp(b, -lim, lim)), sy  # guard: beckmann-vndf-final
+        x_prev = x
+        x = nx
+    return x, sy
 
 
 @wp.func

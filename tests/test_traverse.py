@@ -582,3 +582,40 @@ def test_packet_answers_like_single_rays():
     assert traced[~wide].mean() > 0.95 and traced[wide & (n > 1)].mean() < 0.05
     assert np.array_equal(slot, slot1)
     assert np.array_equal(t, t1)
+
+
+def test_packets_at_convex_meshes_answer_like_single_rays():
+    """Camera-like packets (narrow cones from one origin outside) aimed at each closed convex
+    mesh, its silhouette included: the lanes that cross the inner ball find their entry by a
+    surface walk that starts at the previous lane's entry triangle (or at the cube map for the
+    first), and each lane still gives the single ray's slot and distance, on the box and the
+    ellipsoid too, where walks often give up and the lane goes to the BVH."""
+    _warp.init()
+    rng = np.random.default_rng(12)
+    ms, meshes, acc_data, acc, which = _convex_scene()
+    rows = []
+    for i, (v, f) in enumerate(meshes):
+        j = which[i]
+        if acc_data.inst_cmap0[j] < 0:
+            continue
+        c = acc_data.inst_ball[j, :3].astype(float) + acc_data.inst_offset[j]
+        r = float(acc_data.inst_ball[j, 3])
+        g = 400
+        o = c + rng.normal(size=(g, 3)) / np.sqrt(3) * 4 * r
+        o += (o - c) * (2 * r / np.linalg.norm(o - c, axis=1, keepdims=True))  # outside the ball
+        aim = c + rng.uniform(-1.1, 1.1, (g, 3)) * r - o
+        aim /= np.linalg.norm(aim, axis=1, keepdims=True)
+        d = aim[:, None, :] + rng.uniform(1e-4, 1e-2, (g, 1, 1)) * rng.normal(size=(g, PACKET, 3))
+        rows.append((o, d / np.linalg.norm(d, axis=2, keepdims=True)))
+    o, d = (np.concatenate(x) for x in zip(*rows))
+    g = len(o)
+    n = np.full(g, PACKET, np.int32)
+    outs = [wp.zeros(g * PACKET, dtype=float), wp.zeros(g * PACKET, dtype=int), wp.zeros(g * PACKET, dtype=float),
+            wp.zeros(g * PACKET, dtype=int), wp.zeros(g, dtype=int)]
+    wp.launch(_packet, dim=g, inputs=[acc, wp.array(o.astype(np.float32), dtype=wp.vec3),
+                                      wp.array(d.reshape(-1, 3).astype(np.float32), dtype=wp.vec3),
+                                      wp.array(n, dtype=int), *outs])
+    t, slot, t1, slot1, traced = (x.numpy() for x in outs)
+    assert traced.mean() > 0.9 and 0.3 < np.mean(t1 >= 0) < 0.95  # packets, hits and misses
+    assert np.array_equal(slot, slot1)
+    assert np.array_equal(t, t1)

@@ -269,6 +269,18 @@ def _lane_hit(U: float, V: float, W: float, T: float, det: float):
     return True, T * inv_det, U * inv_det, V * inv_det
 
 
+
+@wp.func(inline=True)
+def _lane_in(U: float, V: float, W: float, T: float, det: float):
+    """Whether :func:`_lane_hit` reports a hit (its tests without the division)."""
+    if (U < 0.0 or V < 0.0 or W < 0.0) and (U > 0.0 or V > 0.0 or W > 0.0):
+        return False
+    if det == 0.0:
+        return False
+    if (T < 0.0 and det > 0.0) or (T > 0.0 and det < 0.0):
+        return False
+    return True
+
 @wp.func(inline=True)
 def _tri(r: Ray, o: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
     """Watertight ray-triangle test; returns (hit, t, u, v) (t may be negative: caller checks)."""
@@ -702,6 +714,29 @@ def _box4_interval(nodes: wp.array(dtype=Node), i: int, o: wp.vec3, pos: wp.vec3
 
 
 @wp.func(inline=True)
+def _inv8(x: _vecp):
+    """:func:`_safe_inv` on every lane (one division for all lanes)."""
+    r = wp.cw_div(_vecp(1.0), x)
+    for k in range(wp.static(PACKET)):
+        if wp.abs(x[k]) < 1.0e-20:
+            r[k] = wp.where(x[k] < 0.0, -1.0e20, 1.0e20)
+    return r
+
+
+@wp.func(inline=True)
+def _longest_axis(d: wp.vec3):
+    """make_ray's kz: the first axis of largest |d|."""
+    kz = int(0)
+    lmax = wp.abs(d[0])
+    if wp.abs(d[1]) > lmax:
+        kz = 1
+        lmax = wp.abs(d[1])
+    if wp.abs(d[2]) > lmax:
+        kz = 2
+    return kz
+
+
+@wp.func(inline=True)
 def _dp8(a: _vecp, b: _vecp, c: _vecp, d: _vecp):
     """:func:`_diff_product` on every lane (the same float32/float64 operations per lane)."""
     cd = wp.cw_mul(c, d)
@@ -730,21 +765,29 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
             dx[k] = dx[0]
             dy[k] = dy[0]
             dz[k] = dz[0]
+    # every lane's make_ray, with the divisions done on all lanes at once: the lanes share
+    # lane 0's axes (else the packet is not coherent)
     r0 = make_ray(o, wp.vec3(dx[0], dy[0], dz[0]))
+    kx = r0.kx
+    ky = r0.ky
+    kz = r0.kz
+    ix8 = _inv8(dx)
+    iy8 = _inv8(dy)
+    iz8 = _inv8(dz)
+    dkx = wp.where(kx == 0, dx, wp.where(kx == 1, dy, dz))
+    dky = wp.where(ky == 0, dx, wp.where(ky == 1, dy, dz))
+    dkz = wp.where(kz == 0, dx, wp.where(kz == 1, dy, dz))
+    sx8 = wp.cw_div(dkx, dkz)
+    sy8 = wp.cw_div(dky, dkz)
+    sz8 = wp.cw_div(_vecp(1.0), dkz)
     imin = r0.inv
     imax = r0.inv
-    sx8 = _vecp()
-    sy8 = _vecp()
-    sz8 = _vecp()
     coherent = bool(True)
     for k in range(wp.static(PACKET)):
-        rk = make_ray(o, wp.vec3(dx[k], dy[k], dz[k]))
-        imin = wp.min(imin, rk.inv)
-        imax = wp.max(imax, rk.inv)
-        sx8[k] = rk.sx
-        sy8[k] = rk.sy
-        sz8[k] = rk.sz
-        if rk.kx != r0.kx or rk.ky != r0.ky or rk.kz != r0.kz:
+        inv_k = wp.vec3(ix8[k], iy8[k], iz8[k])
+        imin = wp.min(imin, inv_k)
+        imax = wp.max(imax, inv_k)
+        if _longest_axis(wp.vec3(dx[k], dy[k], dz[k])) != kz:
             coherent = False
     pos = wp.vec3i(wp.where(r0.inv[0] >= 0.0, 1, 0), wp.where(r0.inv[1] >= 0.0, 1, 0), wp.where(r0.inv[2] >= 0.0, 1, 0))
     for a in range(3):
@@ -818,19 +861,31 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
                         V = _dp8(Ax, Cy, Ay, Cx)
                         W = _dp8(Bx, Ay, By, Ax)
                         T = wp.cw_mul(U, sz8 * A[kz]) + wp.cw_mul(V, sz8 * B[kz]) + wp.cw_mul(W, sz8 * C[kz])
+                        det = U + V + W
+                        idet = wp.cw_div(_vecp(1.0), det)
+                        t8 = wp.cw_mul(T, idet)
+                        u8 = wp.cw_mul(U, idet)
+                        v8 = wp.cw_mul(V, idet)
                         for k in range(n):  # a loop, not unrolled: compile time
                             Uk = U[k]
                             Vk = V[k]
                             Wk = W[k]
+                            h = bool(False)
+                            t = float(0.0)
+                            u = float(0.0)
+                            v = float(0.0)
                             if Uk == 0.0 or Vk == 0.0 or Wk == 0.0:
                                 # exactly on an edge in float32: decide in float64, as Warp does
                                 Uk = float(wp.float64(Cx[k]) * wp.float64(By[k]) - wp.float64(Cy[k]) * wp.float64(Bx[k]))
                                 Vk = float(wp.float64(Ax[k]) * wp.float64(Cy[k]) - wp.float64(Ay[k]) * wp.float64(Cx[k]))
                                 Wk = float(wp.float64(Bx[k]) * wp.float64(Ay[k]) - wp.float64(By[k]) * wp.float64(Ax[k]))
                                 Tk = Uk * (sz8[k] * A[kz]) + Vk * (sz8[k] * B[kz]) + Wk * (sz8[k] * C[kz])
+                                h, t, u, v = _lane_hit(Uk, Vk, Wk, Tk, Uk + Vk + Wk)
                             else:
-                                Tk = T[k]
-                            h, t, u, v = _lane_hit(Uk, Vk, Wk, Tk, Uk + Vk + Wk)
+                                h = _lane_in(Uk, Vk, Wk, T[k], det[k])
+                                t = t8[k]
+                                u = u8[k]
+                                v = v8[k]
                             if h and t >= 0.0 and t < best[k]:
                                 best[k] = t
                                 b_inst[k] = inst
@@ -855,14 +910,18 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
                     # did not settle it
                     c0 = insts_of(acc)[j].cmap0
                     enter = insts_of(acc)[j].r_in <= 0.0  # no inner ball: no ball test
+                    s_prev = int(-1)  # the last lane's entry triangle: the next lane's start
                     for k in range(wp.where(enter, 0, n)):
                         dk = wp.vec3(dx[k], dy[k], dz[k])
                         ball, t_in = _ball_test(ol, dk, insts_of(acc)[j].ball, insts_of(acc)[j].r_in, best[k])
                         if ball == BALL_MISS:
                             continue
                         if ball == BALL_CROSSES and c0 >= 0:
-                            s0 = _walk_start(acc, j, ol + dk * t_in)
-                            res, tw, sw, uw, vw = _surface_walk(acc, make_ray(o, dk), ol, s0,
+                            s0 = s_prev
+                            if s0 < 0:
+                                s0 = _walk_start(acc, j, ol + dk * t_in)
+                            rk = Ray(o, dk, wp.vec3(ix8[k], iy8[k], iz8[k]), kx, ky, kz, sx8[k], sy8[k], sz8[k])
+                            res, tw, sw, uw, vw = _surface_walk(acc, rk, ol, s0,
                                                                 insts_of(acc)[j].convex == CONVEX_OUT, best[k])
                             if res == WALK_HIT:
                                 best[k] = tw
@@ -870,6 +929,7 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
                                 b_slot[k] = sw
                                 b_u[k] = uw
                                 b_v[k] = vw
+                                s_prev = sw
                             if res != WALK_GIVE_UP:
                                 continue
                         enter = True

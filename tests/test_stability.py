@@ -363,13 +363,14 @@ GUARD_CASES: dict[str, list[Case]] = {
                                   lambda: sample("beckmann", Z, (0.5, 0.25), 0.5, "vndf"),
                                   unit(0, -0.5 * math.sqrt(math.log(2)), 1), atol=1e-6)],
     "beckmann-vndf-guess": [
-        Case("u1 = 0 (e1 = 1e-7): the initial guess hi - (1 + hi) erf(4.01) = -1 is clamped into the bracket, "
-             "keeping erfinv(-1) = -inf out of the Newton loop (where float32 rounds the guess to -1 the solution "
-             "lies below -lim, so the final clamp gives the same sample: the output cannot tell)",
-             lambda: sample("beckmann", unit(0.6, 0, 0.8), (0.0, 0.5), 1.0, "vndf"), is_unit),
-        Case("u1 = 2e-7 (the guess rounds to -1 in float32, not in float64): the same sample as float64",
-             lambda: sample("beckmann", unit(0.6, 0, 0.8), (2e-7, 0.5), 1.0, "vndf"),
-             lambda w: np.allclose(w, sample("beckmann", unit(0.6, 0, 0.8), (2e-7, 0.5), 1.0, "vndf", "float64"),
+        Case("grazing wo (cot = 1e-3), u1 = 1 - 2^-24: the guess interpolated from table nodes whose bracket "
+             "ends at a larger cot lies past hi = cot and is clamped into the bracket (a Newton step from beyond "
+             "cot would see F' < 0); a unit normal above the horizon",
+             lambda: sample("beckmann", unit(1, 0, 1e-3), (BELOW_ONE, 0.5), 1.0, "vndf"),
+             lambda w: is_unit(w) and w[2] > 0),
+        Case("u1 = 0 (e1 = 1e-7, the table's first logit column): the same sample as float64",
+             lambda: sample("beckmann", unit(0.6, 0, 0.8), (0.0, 0.5), 1.0, "vndf"),
+             lambda w: np.allclose(w, sample("beckmann", unit(0.6, 0, 0.8), (0.0, 0.5), 1.0, "vndf", "float64"),
                                    atol=1e-4))],
     "beckmann-vndf-converged": [Case("a converged Newton iterate is kept: float32 agrees with float64",
                                      lambda: sample("beckmann", unit(0.6, 0, 0.8), (0.5, 0.5), 0.5, "vndf"),

@@ -16,6 +16,8 @@ columns         used by     content
 ``TAB_V``       gaussian    v_j = 1 - cos(theta_j) (= 2 sin^2(theta_j/2), exact in float64)
 ``TAB_ES``      plastic     coat albedo E_s(mu) on mu_j = (j/(N_ES - 1))^2 (filled by wpt.bsdf)
 ``TAB_EAVG``    plastic     2 int E_s(mu) mu dmu
+``TAB_BV``      beckmann    the visible-slope inversion's initial guess: x(s_i, L_j) on
+                            N_BV_S x N_BV_L nodes, row-major in s (wpt.ndf.beckmann)
 ==============  ==========  ===============================================================
 
 Accuracy (checked by the test suite through the Warp functions): K(m) and the CDF cells come
@@ -38,6 +40,8 @@ import numpy as np
 N_G1 = 513
 N_CDF = 1025
 N_ES = 65
+N_BV_S = 32
+N_BV_L = 64
 
 TAB_K = 0
 TAB_THMAX = 1
@@ -46,7 +50,8 @@ TAB_CDF = TAB_G1 + N_G1
 TAB_V = TAB_CDF + N_CDF
 TAB_ES = TAB_V + N_CDF
 TAB_EAVG = TAB_ES + N_ES
-TAB_WIDTH = TAB_EAVG + 1
+TAB_BV = TAB_EAVG + 1
+TAB_WIDTH = TAB_BV + N_BV_S * N_BV_L
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(32)
 
@@ -161,6 +166,11 @@ def smith_lambda_quadrature(d, width: float, theta_o: np.ndarray) -> np.ndarray:
 def ndf_row(ndf: str, alpha: float) -> np.ndarray:
     """The float64 table row for one NDF at one alpha (zeros where the NDF needs nothing)."""
     row = np.zeros(TAB_WIDTH)
+    if ndf == "beckmann":
+        from wpt.ndf.beckmann import visible_slope_table
+
+        row[TAB_BV:] = visible_slope_table().ravel()
+        return row
     if ndf not in ("phong", "gaussian"):
         return row
     d0, a = profile(ndf, alpha)

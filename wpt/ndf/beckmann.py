@@ -14,12 +14,16 @@ Samplers:
   phi = 2 pi u2; pdf D cos. ln(1 - u1) is computed as log1p(-u1) with u1 <= 1 - 2^-24.
 - ``vndf``: visible normals after Jakob 2014: stretch wo to alpha = 1, sample the visible-slope
   CDF  F(x) = 1 + erf(x) + tan(theta) exp(-x^2)/sqrt(pi)  on x in [-3.71, cot theta], and
-  invert it with Mitsuba 3's initial guess and **bracketed** Newton steps on the slope x itself
+  invert it from a tabulated initial guess with **bracketed** Newton steps on the slope x itself
   (at most 8, stopping once the next step is predicted below a quarter ulp (F'' step^2 / 2F'),
   x is a fixed point or the steps cycle between two values, with bisection when a step leaves
-  the bracket, instead of Mitsuba's 3 unguarded steps on b = erf(x); about 3 steps on average),
+  the bracket, instead of Mitsuba's 3 unguarded steps on b = erf(x); 1.86 steps on average),
   draw y = erfinv(2 u2 - 1), rotate, unstretch. Deviations, for speed and precision: the steps
-  are taken on x, not on b, so that a step needs no erfinv; 1 + erf(x) is evaluated as
+  are taken on x, not on b, so that a step needs no erfinv; the initial guess is the float64
+  inverse on a 32 x 64 grid in tan(theta/2) and logit(u1) (:func:`visible_slope_table`, in the
+  material's table row), interpolated bilinearly, about 7e-4 from the root, instead of
+  Mitsuba 3's erf(cot) - (1 + erf(cot)) erf(sqrt(-ln u1)), which costs a log, a sqrt, two erf
+  and an erfinv and left about 3 steps; 1 + erf(x) is evaluated as
   exp(-x^2) erfcx(-x) (no cancellation in the lower tail), with a fitted float32 erfcx
   (:func:`erfcx_`, relative error < 5e-7; float64 uses erfc); float32 erfinv is Giles 2010
   (``wpt.shading.erfinv_``). Normal incidence (sin(theta) < 1e-5) uses the exact 2D Gaussian
@@ -32,8 +36,13 @@ from typing import Any
 
 import warp as wp
 
+import functools
+
+import numpy as np
+
+from wpt import tables
 from wpt.ndf._common import clamp_alpha, from_spherical, make_pdf_dcos, make_pdf_vndf
-from wpt.shading import LAMBDA_MAX, ONE_MINUS_EPS, PI, SQRT_PI_INV, erfinv_, log1p_, sin2_theta
+from wpt.shading import LAMBDA_MAX, ONE_MINUS_EPS, PI, SQRT_PI_INV, erfinv_, expm1_, log1p_, sin2_theta
 
 
 @wp.func
@@ -149,24 +158,99 @@ def _visible_cdf(x: wp.float64, g: wp.float64, k: wp.float64):  # noqa: F811 (a 
 
 
 @wp.func
-def _erf_from(z: wp.float32, g: wp.float32):
-    """erf(z) for z >= 0 given g = exp(-z^2): 1 - g erfcx(z)."""
-    return wp.float32(1.0) - g * erfcx_(z)
+def erfcx_any(z: wp.float32):
+    """:func:`erfcx_` (z >= 0)."""
+    return erfcx_(z)
 
 
 @wp.func
-def _erf_from(z: wp.float64, g: wp.float64):  # noqa: F811 (a Warp overload, chosen by the argument's type)
-    """erf(z) for z >= 0 (g = exp(-z^2) unused)."""
-    return wp.erf(z)
+def erfcx_any(z: wp.float64):  # noqa: F811 (a Warp overload, chosen by the argument's type)
+    """exp(z^2) erfc(z) in float64 (z >= 0, z < 26: no overflow)."""
+    return wp.exp(z * z) * wp.erfc(z)
 
 
 @wp.func
-def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any):
+def _erfc_from(x: wp.float32, g: wp.float32):
+    """erfc(x) = 1 - erf(x) given g = exp(-x^2): g erfcx(x) for x >= 0, 2 - g erfcx(-x) below."""
+    r = erfcx_(wp.abs(x))
+    if x >= wp.float32(0.0):
+        return g * r
+    return wp.float32(2.0) - g * r
+
+
+@wp.func
+def _erfc_from(x: wp.float64, g: wp.float64):  # noqa: F811 (a Warp overload, chosen by the argument's type)
+    """erfc(x) (g unused)."""
+    return wp.erfc(x)
+
+
+@wp.func
+def _expm1_small(d: wp.float32):
+    """exp(d) - 1 to float32's relative precision: a Taylor polynomial for |d| < 0.25 (first
+    omitted term d^7/7! < 1.3e-8 relative), else exp(d) - 1 (no cancellation left to lose)."""
+    if wp.abs(d) < wp.float32(0.25):
+        return d * (wp.float32(1.0) + d * (wp.float32(0.5) + d * (wp.float32(1.0 / 6.0) + d * (
+            wp.float32(1.0 / 24.0) + d * (wp.float32(1.0 / 120.0) + d * wp.float32(1.0 / 720.0))))))
+    return wp.exp(d) - wp.float32(1.0)
+
+
+@wp.func
+def _expm1_small(d: wp.float64):  # noqa: F811 (a Warp overload, chosen by the argument's type)
+    """exp(d) - 1 in float64 (relative error ~1e-16/|d|: enough where F' is large, see the
+    caller; float64's rounding of F itself is 1e-16)."""
+    return expm1_(d)
+
+
+#: The logit range of the guess table: L = ln(u/(1 - u)) in [-BV_LMAX, BV_LMAX] covers the
+#: sampler's u1 in [1e-7, 1 - 2^-24] (L from -16.1 to 16.6).
+BV_LMAX = 16.7
+
+
+@functools.lru_cache(maxsize=1)
+def visible_slope_table() -> np.ndarray:
+    """The initial guesses of :func:`_visible_slopes_11` (one table for every alpha: the
+    inversion runs on the stretched, alpha = 1 configuration): the slope x in float64 at which
+    F(x) = u F(cot theta), clamped to the sampler's bracket [-XLIM, min(cot theta, XLIM)], on
+    nodes uniform in s = tan(theta/2) in [0, 1] (:data:`wpt.tables.N_BV_S`; theta from normal
+    incidence to grazing, smooth at both ends) and in the logit L = ln(u/(1 - u)) in
+    [-BV_LMAX, BV_LMAX] (:data:`wpt.tables.N_BV_L`; the tails x ~ -sqrt(-ln u) and x ~ cot -
+    c sqrt(1 - u) are smooth in L). 64 bisection steps per node (to float64's rounding), with
+    math.erf (no scipy import on a render's start)."""
+    erf_ = np.frompyfunc(math.erf, 1, 1)
+
+    def erf(x):
+        return erf_(x).astype(np.float64)
+
+    s = np.linspace(0.0, 1.0, tables.N_BV_S)[:, None]
+    L = np.linspace(-BV_LMAX, BV_LMAX, tables.N_BV_L)[None, :]
+    u = 1.0 / (1.0 + np.exp(-L))
+    th = np.minimum(2.0 * np.arctan(s), 0.5 * np.pi - 1e-9)
+    cos_t, sin_t = np.cos(th), np.sin(th)
+    k = sin_t / np.maximum(cos_t, 1e-300) * SQRT_PI_INV
+    cot = cos_t / np.maximum(sin_t, 1e-300)
+
+    def F(x):
+        return 1.0 + erf(x) + k * np.exp(-x * x)
+
+    target = u * np.where(cot > 30.0, 2.0, F(np.minimum(cot, 30.0)))
+    lo = np.full(np.broadcast(s, L).shape, -XLIM)
+    hi = np.broadcast_to(np.minimum(cot, XLIM), lo.shape).copy()
+    for _ in range(64):
+        mid = 0.5 * (lo + hi)
+        below = F(mid) < target
+        lo = np.where(below, mid, lo)
+        hi = np.where(below, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+@wp.func
+def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any, tab: wp.array2d(dtype=Any), row: int):
     """Slopes (x, y) of visible normals for alpha = 1, incidence in the xz-plane (Jakob 2014).
 
     x solves F(x) = u1 F(cot theta) for the unnormalized visible-slope CDF F(x) = 1 + erf(x) +
     tan(theta) exp(-x^2)/sqrt(pi) by Newton's method on x itself (Mitsuba 3 and Jakob iterate on
-    b = erf(x), which costs an erfinv per step); y = erfinv(2 u2 - 1)."""
+    b = erf(x), which costs an erfinv per step), from the guess tabulated in the row's
+    ``TAB_BV`` columns (:func:`visible_slope_table`); y = erfinv(2 u2 - 1)."""
     zero = type(u1)(0.0)
     one = type(u1)(1.0)
     two = type(u1)(2.0)
@@ -185,15 +269,41 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any):
     target = e1 * _visible_cdf(cot_t, g_hi, k)
     lo = type(u1)(-XLIM)
     hi = wp.min(cot_t, type(u1)(XLIM))  # guard: beckmann-vndf-lim-x
-    # initial guess: Mitsuba 3's b = erf(cot) - (1 + erf(cot)) erf(sqrt(-ln u1)), as a slope;
-    # exp(-sqrt(-ln u1)^2) = u1
-    erf_hi = _erf_from(cot_t, g_hi)
-    b = erf_hi - (one + erf_hi) * _erf_from(wp.sqrt(-wp.log(e1)), e1)
-    x = wp.clamp(erfinv_(wp.clamp(b, -lim, lim)), lo, hi)  # guard: beckmann-vndf-guess
+    # initial guess: the float64 inverse tabulated by visible_slope_table, bilinear in
+    # s = tan(theta/2) and in the logit of e1 (about 7e-4 from the root: two steps on average)
+    fi = wp.clamp(sin_t / (one + cos_t), zero, one) * type(u1)(wp.static(tables.N_BV_S - 1))
+    i0 = wp.min(int(fi), wp.static(tables.N_BV_S - 2))
+    wa = fi - type(u1)(i0)
+    lg = wp.clamp(wp.log(e1 / (one - e1)), type(u1)(-BV_LMAX), type(u1)(BV_LMAX))
+    fj = (lg + type(u1)(BV_LMAX)) * type(u1)(wp.static((tables.N_BV_L - 1) / (2.0 * BV_LMAX)))
+    j0 = wp.min(int(fj), wp.static(tables.N_BV_L - 2))
+    wb = fj - type(u1)(j0)
+    c = wp.static(tables.TAB_BV) + i0 * wp.static(tables.N_BV_L) + j0
+    x0 = tab[row, c] + (tab[row, c + 1] - tab[row, c]) * wb
+    x1 = tab[row, c + wp.static(tables.N_BV_L)] + (tab[row, c + wp.static(tables.N_BV_L + 1)]
+                                                   - tab[row, c + wp.static(tables.N_BV_L)]) * wb
+    x = wp.clamp(x0 + (x1 - x0) * wa, lo, hi)  # guard: beckmann-vndf-guess
     x_prev = type(u1)(1.0e30)  # the x before this one (none yet: outside the bracket)
+    # where the bracket ends at cot (cot < XLIM), the density vanishes there and F flattens: as
+    # u1 -> 1 the root sits where F(x) - target is a difference of two numbers near F(cot)
+    # (~tan/sqrt(pi) at grazing), whose float32 rounding would hide it; there the value is
+    # (F(x) - F(cot)) + (1 - e1) F(cot), with F(x) - F(cot) = erf(x) - erf(cot) + k g(cot)
+    # expm1(cot^2 - x^2), no term of which rounds by more than float32's eps times 1 or times
+    # itself
+    flat = cot_t < type(u1)(XLIM)
+    f_hi = _visible_cdf(cot_t, g_hi, k)
+    r_hi = g_hi * erfcx_any(cot_t)  # 1 - erf(cot)
+    rest = (one - e1) * f_hi
     for _it in range(8):
-        g = wp.exp(-x * x)
-        value = _visible_cdf(x, g, k) - target
+        g = zero
+        value = zero
+        if flat:
+            em = _expm1_small((cot_t - x) * (cot_t + x))
+            g = g_hi * (one + em)
+            value = (r_hi - _erfc_from(x, g)) + k * g_hi * em + rest
+        else:
+            g = wp.exp(-x * x)
+            value = _visible_cdf(x, g, k) - target
         if value > zero:
             hi = x
         elif value < zero:
@@ -237,7 +347,7 @@ def sample_vndf(wo: Any, u1: Any, u2: Any, alpha: Any, tab: wp.array2d(dtype=Any
     if sin_t > zero:  # guard: beckmann-vndf-azimuth
         cos_phi = ws[0] / sin_t
         sin_phi = ws[1] / sin_t
-    sx, sy = _visible_slopes_11(ws[2], sin_t, u1, u2)
+    sx, sy = _visible_slopes_11(ws[2], sin_t, u1, u2, tab, row)
     # rotate into wo's azimuth and unstretch
     tx = (cos_phi * sx - sin_phi * sy) * a
     ty = (sin_phi * sx + cos_phi * sy) * a

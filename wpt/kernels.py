@@ -174,22 +174,35 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
             # the camera rays of up to PACKET samples, through uniform points of the pixel (box
             # filter), traced together (wpt's BVH: closest_hit_packet); each sample's random
             # stream continues from its saved state
-            cdx = _vecp()
-            cdy = _vecp()
-            cdz = _vecp()
+            # (the arithmetic of the scalar form, (2 (px + u) / width - 1) tan and
+            # normalize(fwd + sx right + sy up), done on all lanes at once: the same values)
+            rx = _vecp()
+            ry = _vecp()
             rngs = _vecpu()
             for k in range(wp.static(PACKET)):
                 if k < n_g:
                     key = wp.int64(pix) * wp.int64(spp_stride) + wp.int64(g + k)
                     off = int(key & wp.int64(0x7FFFFFFF)) ^ int(key >> wp.int64(31))
                     rng = wp.rand_init(seed, off)
-                    sx = (2.0 * (float(px) + wp.randf(rng)) / float(width) - 1.0) * tan_half_x
-                    sy = (1.0 - 2.0 * (float(py) + wp.randf(rng)) / float(height)) * tan_half_x * aspect
-                    cd = wp.normalize(cam_fwd + sx * cam_right + sy * cam_up)
-                    cdx[k] = cd[0]
-                    cdy[k] = cd[1]
-                    cdz[k] = cd[2]
+                    rx[k] = wp.randf(rng)
+                    ry[k] = wp.randf(rng)
                     rngs[k] = rng
+            sx = (wp.cw_div((_vecp(float(px)) + rx) * 2.0, _vecp(float(width))) - _vecp(1.0)) * tan_half_x
+            sy = (_vecp(1.0) - wp.cw_div((_vecp(float(py)) + ry) * 2.0, _vecp(float(height)))) * tan_half_x * aspect
+            cdx = _vecp(cam_fwd[0]) + sx * cam_right[0] + sy * cam_up[0]
+            cdy = _vecp(cam_fwd[1]) + sx * cam_right[1] + sy * cam_up[1]
+            cdz = _vecp(cam_fwd[2]) + sx * cam_right[2] + sy * cam_up[2]
+            ln = wp.cw_mul(cdx, cdx) + wp.cw_mul(cdy, cdy) + wp.cw_mul(cdz, cdz)
+            for k in range(wp.static(PACKET)):
+                ln[k] = wp.sqrt(ln[k])
+                if not (ln[k] > 0.0):  # wp.normalize's zero vector
+                    cdx[k] = 0.0
+                    cdy[k] = 0.0
+                    cdz[k] = 0.0
+                    ln[k] = 1.0
+            cdx = wp.cw_div(cdx, ln)
+            cdy = wp.cw_div(cdy, ln)
+            cdz = wp.cw_div(cdz, ln)
             pt, pj, ps, pu, pv = camera_hits(acc, cam_origin, cdx, cdy, cdz, n_g)
             for k in range(n_g):
                 rng = rngs[k]

@@ -392,6 +392,37 @@ def test_thread_count_determinism(tiny_ladder):
     assert not np.array_equal(a, c)
 
 
+
+def test_passes_without_barriers_keep_the_image(tiny_ladder, monkeypatch):
+    """Threads take (pass, chunk) jobs without waiting for a pass to end, each chunk's passes in
+    order: 24 small chunks and three passes (8, 8, 4 spp) on 2 and 3 threads give the 1-thread
+    image bit for bit, in one call or in calls split at a pass boundary; a failing launch is
+    raised to the caller, not waited on forever."""
+    from wpt import render as R
+
+    monkeypatch.setattr(R, "CHUNK_PIXELS", 256)
+    s = sc.with_render_settings(tiny_ladder, spp=20)
+    a = R.render(s, threads=1).image.view(np.uint32)
+    for threads in (2, 3):
+        assert np.array_equal(R.render(s, threads=threads).image.view(np.uint32), a)
+    r = R.Renderer(s, threads=2)
+    r.add_samples(0, 8)
+    r.add_samples(8, 20)
+    assert np.array_equal(r.image().view(np.uint32), a)
+    r = R.Renderer(s, threads=2)
+    launch, calls = r._launch, []
+
+    def failing(off, cnt, s0, s1):
+        calls.append(s0)
+        if len(calls) == 30:  # in the second pass
+            raise RuntimeError("launch failed")
+        launch(off, cnt, s0, s1)
+
+    r._launch = failing
+    with pytest.raises(RuntimeError, match="launch failed"):
+        r.add_samples(0, 20)
+    assert len(calls) < 72
+
 def test_ladder_toml_renders_bit_identically(tiny_ladder):
     from wpt.render import render
 

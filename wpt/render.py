@@ -275,11 +275,50 @@ class Renderer:
             for j in jobs:
                 work(j)
         else:
-            with ThreadPoolExecutor(self.threads) as pool:
-                for a_b in passes:  # one pass at a time keeps the per-pixel sum order fixed
-                    list(pool.map(work, [(a_b, c) for c in chunks]))
+            self._run_ordered(jobs, len(chunks), work)
         self.spp_done = s_end
         self.render_seconds += time.perf_counter() - t0
+
+    def _run_ordered(self, jobs, n_chunks: int, work):
+        """Run the (pass, chunk) jobs, listed pass by pass, on the thread pool with no barrier
+        between passes: a thread takes the next job and runs it once that chunk's previous pass
+        is done (nearly always already; that keeps each pixel's sum in pass order, so the image
+        does not depend on the thread count), so threads idle only at the end of the call, not
+        at the end of every pass. A failed launch stops the others and is raised."""
+        lock = threading.Lock()
+        cond = threading.Condition()
+        done = [0] * n_chunks  # passes finished per chunk
+        failed = []
+        queue = iter(enumerate(jobs))
+
+        def worker():
+            while True:
+                with lock:
+                    item = next(queue, None)
+                if item is None or failed:
+                    return
+                i, job = item
+                c, p = i % n_chunks, i // n_chunks
+                with cond:
+                    cond.wait_for(lambda: done[c] == p or bool(failed))
+                if failed:
+                    return
+                try:
+                    work(job)
+                except BaseException as exc:  # noqa: BLE001 - handed to the caller below
+                    with cond:
+                        failed.append(exc)
+                        cond.notify_all()
+                    return
+                with cond:
+                    done[c] += 1
+                    cond.notify_all()
+
+        with ThreadPoolExecutor(self.threads) as pool:
+            for f in [pool.submit(worker) for _ in range(self.threads)]:
+                f.result()
+        if failed:
+            raise failed[0]
 
     def image(self) -> np.ndarray:
         n = max(self.spp_done, 1)

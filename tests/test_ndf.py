@@ -22,6 +22,7 @@ from wpt import _warp
 from wpt.chi2 import chi2_test
 from wpt.errors import WptError
 from wpt.ndf.beckmann import erfcx_
+from wpt.shading import _cos_sin_quarter
 from wpt.shading import erfinv_
 
 NDFS = wpt.ndf.NDFS
@@ -355,3 +356,29 @@ def test_float32_erfcx_is_accurate():
     ref[~small] = 1 / (zl * math.sqrt(math.pi)) * (1 - 1 / (2 * zl**2) + 3 / (4 * zl**4) - 15 / (8 * zl**6))
     rel = np.abs(y.numpy() / ref - 1)
     assert rel.max() < 5e-7, f"max relative error {rel.max():.3g} at z = {z[np.argmax(rel)]}"
+
+
+@wp.kernel(enable_backward=False)
+def _cos_sin_kernel(a: wp.array(dtype=wp.float32), c: wp.array(dtype=wp.float32), s: wp.array(dtype=wp.float32)):
+    i = wp.tid()
+    ci, si = _cos_sin_quarter(a[i])
+    c[i] = ci
+    s[i] = si
+
+
+def test_float32_quarter_cos_sin_is_accurate():
+    """wpt.shading._cos_sin_quarter (the cosine sampler's inline cos and sin on [-pi/4, pi/4]) in
+    float32 against float64 libm at every 64th float32 of the interval and its ends: within 2
+    ulp of the result (error / spacing of the float32 nearest the true value), sin odd, cos even."""
+    _warp.init()
+    pos = np.arange(0, np.float32(np.pi / 4).view(np.int32) + 1, 64, dtype=np.int32).view(np.float32)
+    a = np.concatenate([-pos[::-1], pos, np.float32([np.pi / 4, -np.pi / 4])]).astype(np.float32)
+    c, s = wp.zeros(len(a), dtype=wp.float32), wp.zeros(len(a), dtype=wp.float32)
+    wp.launch(_cos_sin_kernel, dim=len(a), inputs=[wp.array(a), c, s])
+    c, s = c.numpy().astype(np.float64), s.numpy().astype(np.float64)
+    a64 = a.astype(np.float64)
+    for got, ref in ((c, np.cos(a64)), (s, np.sin(a64))):
+        ulp = np.spacing(np.abs(ref).astype(np.float32)).astype(np.float64)
+        assert np.max(np.abs(got - ref) / ulp) <= 2.0
+    n = len(pos)
+    assert np.array_equal(s[:n][::-1], -s[n:2 * n]) and np.array_equal(c[:n][::-1], c[n:2 * n])

@@ -236,6 +236,24 @@ def fresnel_schlick(cos_i: Any, f0: Any):
 
 
 @wp.func
+def _cos_sin_quarter(a: wp.float32):
+    """(cos a, sin a) for |a| <= pi/4 in float32, inline (no libm sincosf call): the minimax
+    polynomials of Cephes' sinf/cosf on that interval (Moshier 1989), within 2 ulp
+    (tests/test_ndf.py)."""
+    z = a * a
+    s = a + a * z * (wp.float32(-1.6666654611e-1) + z * (wp.float32(8.3321608736e-3) + z * wp.float32(-1.9515295891e-4)))
+    c = (wp.float32(1.0) - wp.float32(0.5) * z) + z * z * (wp.float32(4.166664568298827e-2) + z * (
+        wp.float32(-1.388731625493765e-3) + z * wp.float32(2.443315711809948e-5)))
+    return c, s
+
+
+@wp.func
+def _cos_sin_quarter(a: wp.float64):  # noqa: F811 (a Warp overload, chosen by the argument's type)
+    """(cos a, sin a) in float64 (libm)."""
+    return wp.cos(a), wp.sin(a)
+
+
+@wp.func
 def sample_cosine_hemisphere(u1: Any, u2: Any, like: Any):
     """Cosine-weighted hemisphere direction (Malley's method on the concentric disk); ``like`` gives the vector type."""
     one = type(u1)(1.0)
@@ -245,16 +263,15 @@ def sample_cosine_hemisphere(u1: Any, u2: Any, like: Any):
     dx = zero
     dy = zero
     if ox != zero or oy != zero:  # guard: cosine-origin
-        r = zero
-        th = zero
+        # the disk angle is a in [-pi/4, pi/4] (|ox| > |oy|) or pi/2 - a: cos and sin of a only
         if wp.abs(ox) > wp.abs(oy):
-            r = ox
-            th = type(u1)(PI / 4.0) * (oy / ox)
+            c, s = _cos_sin_quarter(type(u1)(PI / 4.0) * (oy / ox))
+            dx = ox * c
+            dy = ox * s
         else:
-            r = oy
-            th = type(u1)(PI / 2.0) - type(u1)(PI / 4.0) * (ox / oy)
-        dx = r * wp.cos(th)
-        dy = r * wp.sin(th)
+            c, s = _cos_sin_quarter(type(u1)(PI / 4.0) * (ox / oy))
+            dx = oy * s
+            dy = oy * c
     z = safe_sqrt(one - dx * dx - dy * dy)  # guard: cosine-z
     return type(like)(dx, dy, z)
 

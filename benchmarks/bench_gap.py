@@ -1,0 +1,114 @@
+"""Where wpt's gap to Mitsuba 3 lies on the default ladder: cost per sample by path depth, and the
+camera packets' cost by what their rays hit.
+
+    python benchmarks/bench_gap.py [--depths 1,2,8] [--spp 16] [--rounds 4] [--ndf ggx]
+
+1. For each max depth, the default ladder (1152 x 256) rendered by wpt (its ``Renderer``, 2
+   threads) and by Mitsuba 3 ``llvm_ad_rgb`` (the scene of ``mitsuba_ladder.py`` with that max
+   depth), alternated in one process, ``--rounds`` times ``--spp`` samples each; prints the median
+   ns per sample per core (wall time x cores / samples) of each, and their ratio. Depth 1 is the
+   camera ray and its hit, depth 2 adds one vertex (light sample, shadow ray, BSDF sample and
+   bounce ray). Needs Mitsuba 3 (``pip install -e '.[bench]'``) and a libLLVM >= 16.
+2. The camera rays of ``bench_raycast.py`` (PACKET jittered rays per pixel, as the renderer
+   traces them) split into packets whose rays all miss, all hit the ground or all hit a sphere;
+   prints ns per ray of ``closest_hit_packet`` on one thread for each (median of 5 runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+
+def depth_table(ndf: str, depths, spp: int, rounds: int, threads: int = 2):
+    import mitsuba_ladder as ML
+
+    from wpt import _warp
+    from wpt import scene as S
+    from wpt.render import Renderer
+
+    ML.pick_llvm()
+    import mitsuba as mi
+
+    mi.set_variant("llvm_ad_rgb")
+    _warp.init()
+    orig = S.default_ladder
+    w, h = 1152, 256
+    n = w * h * spp
+    print(f"ns per sample per core ({threads} threads, {ndf}, {w}x{h}, {rounds} alternated rounds of {spp} spp):")
+    print(f"{'max depth':>9}  {'Mitsuba llvm':>12}  {'wpt':>8}  {'wpt/Mitsuba speed':>17}")
+    for md in depths:
+        S.default_ladder = lambda *a, md=md, **k: dataclasses.replace(orig(*a, **k), max_depth=md)
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                msc = ML.build_scene(mi, ndf, spp, w, h, tmp)
+            sc = S.default_ladder(ndf, tuple(np.round(np.linspace(0.1, 0.9, 9), 3)), spp=spp * (rounds + 1))
+        finally:
+            S.default_ladder = orig
+        mi.render(msc, spp=1, seed=1)  # compile
+        r = Renderer(sc, threads=threads, accel="wpt")
+        r.add_samples(0, spp)  # compile
+        tm, tw = [], []
+        for k in range(rounds):
+            t0 = time.perf_counter()
+            np.asarray(mi.render(msc, spp=spp, seed=k + 2))
+            tm.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            r.add_samples(spp * (k + 1), spp * (k + 2))
+            tw.append(time.perf_counter() - t0)
+        m_ns, w_ns = (np.median(t) / n * threads * 1e9 for t in (tm, tw))
+        print(f"{md:>9}  {m_ns:>12.0f}  {w_ns:>8.0f}  {m_ns / w_ns:>16.2f}x", flush=True)
+
+
+def packet_table(runs: int = 5):
+    import bench_raycast as B
+    import warp as wp
+
+    from wpt import _warp
+    from wpt.accel import build_cached
+
+    _warp.init()
+    scene, meshes = B.ladder_geometry()
+    acc = build_cached(meshes).upload("cpu")
+    data, _, _ = B.batches(scene, meshes, 1 << 19, np.random.default_rng(1234))
+    o, d, _ = data["camera8"]
+    n = len(o)
+    outs = [wp.zeros(n, dtype=int), wp.zeros(n, dtype=float)]
+    B.cast(B.wpt_packet, acc, o, d, None, 1, outs, n // B.PACKET)
+    face = outs[0].numpy()
+    n_sphere = sum(len(m[1]) for m in meshes[:-1])  # the last object is the ground
+    what = np.where(face < 0, 0, np.where(face >= n_sphere, 1, 2)).reshape(-1, B.PACKET)
+    pure = np.all(what == what[:, :1], axis=1)
+    print(f"camera packets ({B.PACKET} rays from one pixel; {np.mean(~pure):.1%} of them mixed, left out), one thread:")
+    for c, name in enumerate(("miss", "ground", "sphere")):
+        sel = np.flatnonzero(pure & (what[:, 0] == c))
+        idx = (sel[:, None] * B.PACKET + np.arange(B.PACKET)).ravel()
+        oo, dd = np.ascontiguousarray(o[idx]), np.ascontiguousarray(d[idx])
+        res = [wp.zeros(len(oo), dtype=int), wp.zeros(len(oo), dtype=float)]
+        ts = [B.cast(B.wpt_packet, acc, oo, dd, None, 1, res, len(oo) // B.PACKET) for _ in range(runs)]
+        print(f"  all {name:6s}: {np.mean(pure & (what[:, 0] == c)):5.1%} of packets, {np.median(ts) / len(oo) * 1e9:6.1f} ns per ray")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--depths", default="1,2,8", help="Max depths to compare (comma-separated).")
+    ap.add_argument("--spp", type=int, default=16, help="Samples per pixel of each timed render.")
+    ap.add_argument("--rounds", type=int, default=4, help="Alternated rounds per depth (median).")
+    ap.add_argument("--ndf", default="ggx", choices=("ggx", "beckmann"))
+    ap.add_argument("--no-mitsuba", dest="mitsuba", action="store_false", help="Only the packet table.")
+    args = ap.parse_args()
+    if args.mitsuba:
+        depth_table(args.ndf, [int(x) for x in args.depths.split(",")], args.spp, args.rounds)
+    packet_table()
+
+
+if __name__ == "__main__":
+    main()

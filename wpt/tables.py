@@ -169,7 +169,7 @@ def ndf_row(ndf: str, alpha: float) -> np.ndarray:
     if ndf == "beckmann":
         from wpt.ndf.beckmann import visible_slope_table
 
-        row[TAB_BV:] = visible_slope_table().ravel()
+        row[TAB_BV : TAB_BV + N_BV_S * N_BV_L] = visible_slope_table().ravel()
         return row
     if ndf not in ("phong", "gaussian"):
         return row

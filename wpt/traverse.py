@@ -209,23 +209,27 @@ class Ray:
 
 
 @wp.func(inline=True)
+def _longest_axis(d: wp.vec3):
+    """The first axis of largest |d| (Warp's longest_axis: ties go to the first): the watertight
+    test's z axis."""
+    kz = int(0)
+    lmax = wp.abs(d[0])
+    if wp.abs(d[1]) > lmax:
+        kz = 1
+        lmax = wp.abs(d[1])
+    if wp.abs(d[2]) > lmax:
+        kz = 2
+    return kz
+
+
+@wp.func(inline=True)
 def make_ray(o: wp.vec3, d: wp.vec3):
     r = Ray()
     r.o = o
     r.d = d
     r.inv = wp.vec3(_safe_inv(d[0]), _safe_inv(d[1]), _safe_inv(d[2]))
     # Woop et al. 2013: the axis of largest |d| is z; swap x, y to keep the winding
-    ax = wp.abs(d[0])
-    ay = wp.abs(d[1])
-    az = wp.abs(d[2])
-    # Warp's longest_axis: the first axis of largest |d| wins ties
-    kz = int(0)
-    lmax = ax
-    if ay > lmax:
-        kz = 1
-        lmax = ay
-    if az > lmax:
-        kz = 2
+    kz = _longest_axis(d)
     kx = kz + 1
     if kx == 3:
         kx = 0
@@ -256,23 +260,9 @@ def _diff_product(a: float, b: float, c: float, d: float):
 
 
 @wp.func(inline=True)
-def _lane_hit(U: float, V: float, W: float, T: float, det: float):
-    """The decision of :func:`_tri` from its edge functions, scaled distance and determinant:
-    (hit, t, u, v)."""
-    if (U < 0.0 or V < 0.0 or W < 0.0) and (U > 0.0 or V > 0.0 or W > 0.0):
-        return False, 0.0, 0.0, 0.0
-    if det == 0.0:
-        return False, 0.0, 0.0, 0.0
-    if (T < 0.0 and det > 0.0) or (T > 0.0 and det < 0.0):
-        return False, 0.0, 0.0, 0.0
-    inv_det = 1.0 / det
-    return True, T * inv_det, U * inv_det, V * inv_det
-
-
-
-@wp.func(inline=True)
 def _lane_in(U: float, V: float, W: float, T: float, det: float):
-    """Whether :func:`_lane_hit` reports a hit (its tests without the division)."""
+    """Whether the watertight test hits, from its edge functions, scaled distance and
+    determinant (all edge functions of one sign, a nonzero determinant, T of its sign)."""
     if (U < 0.0 or V < 0.0 or W < 0.0) and (U > 0.0 or V > 0.0 or W > 0.0):
         return False
     if det == 0.0:
@@ -280,6 +270,16 @@ def _lane_in(U: float, V: float, W: float, T: float, det: float):
     if (T < 0.0 and det > 0.0) or (T > 0.0 and det < 0.0):
         return False
     return True
+
+
+@wp.func(inline=True)
+def _lane_hit(U: float, V: float, W: float, T: float, det: float):
+    """The decision of :func:`_tri` from its edge functions, scaled distance and determinant:
+    (hit, t, u, v)."""
+    if not _lane_in(U, V, W, T, det):
+        return False, 0.0, 0.0, 0.0
+    inv_det = 1.0 / det
+    return True, T * inv_det, U * inv_det, V * inv_det
 
 @wp.func(inline=True)
 def _tri(r: Ray, o: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
@@ -721,19 +721,6 @@ def _inv8(x: _vecp):
         if wp.abs(x[k]) < 1.0e-20:
             r[k] = wp.where(x[k] < 0.0, -1.0e20, 1.0e20)
     return r
-
-
-@wp.func(inline=True)
-def _longest_axis(d: wp.vec3):
-    """make_ray's kz: the first axis of largest |d|."""
-    kz = int(0)
-    lmax = wp.abs(d[0])
-    if wp.abs(d[1]) > lmax:
-        kz = 1
-        lmax = wp.abs(d[1])
-    if wp.abs(d[2]) > lmax:
-        kz = 2
-    return kz
 
 
 @wp.func(inline=True)

@@ -31,14 +31,12 @@ Samplers:
   drops visible slopes of relative mass < 1e-6.
 """
 
+import functools
 import math
 from typing import Any
 
-import warp as wp
-
-import functools
-
 import numpy as np
+import warp as wp
 
 from wpt import tables
 from wpt.ndf._common import clamp_alpha, from_spherical, make_pdf_dcos, make_pdf_vndf
@@ -158,18 +156,6 @@ def _visible_cdf(x: wp.float64, g: wp.float64, k: wp.float64):  # noqa: F811 (a 
 
 
 @wp.func
-def erfcx_any(z: wp.float32):
-    """:func:`erfcx_` (z >= 0)."""
-    return erfcx_(z)
-
-
-@wp.func
-def erfcx_any(z: wp.float64):  # noqa: F811 (a Warp overload, chosen by the argument's type)
-    """exp(z^2) erfc(z) in float64 (z >= 0, z < 26: no overflow)."""
-    return wp.exp(z * z) * wp.erfc(z)
-
-
-@wp.func
 def _erfc_from(x: wp.float32, g: wp.float32):
     """erfc(x) = 1 - erf(x) given g = exp(-x^2): g erfcx(x) for x >= 0, 2 - g erfcx(-x) below."""
     r = erfcx_(wp.abs(x))
@@ -266,7 +252,8 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any, tab: wp.array2d
     cot_t = cos_t / sin_t
     k = type(u1)(SQRT_PI_INV) * tan_t
     g_hi = wp.exp(-cot_t * cot_t)
-    target = e1 * _visible_cdf(cot_t, g_hi, k)
+    f_hi = _visible_cdf(cot_t, g_hi, k)
+    target = e1 * f_hi
     lo = type(u1)(-XLIM)
     hi = wp.min(cot_t, type(u1)(XLIM))  # guard: beckmann-vndf-lim-x
     # initial guess: the float64 inverse tabulated by visible_slope_table, bilinear in
@@ -291,8 +278,7 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any, tab: wp.array2d
     # expm1(cot^2 - x^2), no term of which rounds by more than float32's eps times 1 or times
     # itself
     flat = cot_t < type(u1)(XLIM)
-    f_hi = _visible_cdf(cot_t, g_hi, k)
-    r_hi = g_hi * erfcx_any(cot_t)  # 1 - erf(cot)
+    r_hi = _erfc_from(cot_t, g_hi)  # 1 - erf(cot)
     rest = (one - e1) * f_hi
     for _it in range(8):
         g = zero

@@ -175,3 +175,35 @@ def albedo(ndf, alpha, theta_o, masking="height-correlated", **grid):
     lo, li = lam(wo[None, :], alpha), lam(wi, alpha)
     g2 = 1.0 / (1.0 + lo + li) if masking == "height-correlated" else 1.0 / ((1.0 + lo) * (1.0 + li))
     return float(np.sum(w * D[ndf](h, alpha) * g2 * (h @ wo) / wo[2]))
+
+
+def beckmann_visible_slope(cos_o, alpha, u1):
+    """Independent float64 reference for the Beckmann visible-slope inversion (Jakob 2014): wo =
+    (sin, 0, cos) stretched to alpha = 1, the slope x at which 1 + erf(x) + tan exp(-x^2)/sqrt(pi)
+    reaches u1 times its value at cot (2 for cot > 30), clamped to the sampler's bracket
+    [-XLIM, min(cot, XLIM)] (u1 clamped to [1e-7, 1 - 2^-24] as the sampler does), by 200
+    bisection steps with math.erf."""
+    import math
+
+    from wpt.ndf.beckmann import XLIM
+
+    sin_o = math.sqrt(max(0.0, 1.0 - cos_o * cos_o))
+    ws = np.array([alpha * sin_o, 0.0, cos_o])
+    ws /= np.linalg.norm(ws)
+    tan = math.hypot(ws[0], ws[1]) / ws[2]
+    cot = ws[2] / math.hypot(ws[0], ws[1])
+    e1 = min(max(u1, 1e-7), 1.0 - 2.0**-24)
+
+    def F(x):
+        return 1.0 + math.erf(x) + tan / math.sqrt(math.pi) * math.exp(-x * x)
+
+    target = e1 * (2.0 if cot > 30.0 else F(cot))
+    lo, hi = -XLIM, min(cot, XLIM)
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if F(mid) < target:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+

@@ -22,8 +22,7 @@ from wpt import _warp
 from wpt.chi2 import chi2_test
 from wpt.errors import WptError
 from wpt.ndf.beckmann import erfcx_
-from wpt.shading import _cos_sin_quarter
-from wpt.shading import erfinv_
+from wpt.shading import _cos_sin_quarter, erfinv_
 
 NDFS = wpt.ndf.NDFS
 ALPHAS = (0.05, 0.1, 0.25, 0.5, 1.0)
@@ -382,3 +381,30 @@ def test_float32_quarter_cos_sin_is_accurate():
         assert np.max(np.abs(got - ref) / ulp) <= 2.0
     n = len(pos)
     assert np.array_equal(s[:n][::-1], -s[n:2 * n]) and np.array_equal(c[:n][::-1], c[n:2 * n])
+
+
+def test_beckmann_vndf_slopes_match_an_independent_float64_inversion():
+    """The Beckmann visible-normal sampler's slope x for wo in the xz-plane (u2 = 1/2, so the y
+    slope is 0) against an independent float64 bisection of the same CDF with math.erf
+    (quadrature_reference.beckmann_visible_slope): incidence from near-normal to grazing, alpha
+    0.05 .. 1, u1 from 1e-7 to 1 - 2^-24 (the last float32 values below 1 included, where the
+    remaining mass (1 - u1) F(cot) is as small as float32's rounding of F, and, where the bracket
+    ends at cot, the density vanishes). Tolerances: float64 within 1e-4 (6e-5 measured, at the
+    bracket's clamped end XLIM) and 1e-9 for u1 in [1e-3, 1 - 1e-3]; float32 within 3e-4 (1e-4
+    measured, as u1 -> 1) and 1e-4 in the middle."""
+    _warp.init()
+    cts = [0.999, 0.9, 0.7576, 0.5, 0.2, 0.05, 0.005]
+    us = [1e-7, 1e-5, 1e-3, 0.3, 0.7, 1 - 1e-3, 1 - 1e-5, 1 - 1e-6, 1 - 2.0**-23, 1 - 2.0**-24]
+    n = wpt.ndf.get("beckmann")
+    for alpha in (0.05, 0.5, 1.0):
+        wo = np.array([[math.sqrt(1 - c * c), 0.0, c] for c in cts for _ in us])
+        u = np.array([[v, 0.5] for _ in cts for v in us])
+        middle = (u[:, 0] >= 1e-3) & (u[:, 0] <= 1 - 1e-3)
+        for prec, tol, tol_mid in (("float64", 1e-4, 1e-9), ("float32", 3e-4, 1e-4)):
+            w = np.asarray(n.sample(wo, u, alpha, sampler="vndf", precision=prec), np.float64)
+            x = -w[:, 0] / w[:, 2] / alpha
+            uu = u[:, 0].astype(np.float32).astype(np.float64) if prec == "float32" else u[:, 0]
+            r = np.array([ref.beckmann_visible_slope(o[2], alpha, v) for o, v in zip(wo, uu)])
+            err = np.abs(x - r)
+            assert err.max() <= tol and err[middle].max() <= tol_mid, (prec, alpha, err.max(), err[middle].max())
+

@@ -372,6 +372,19 @@ GUARD_CASES: dict[str, list[Case]] = {
              lambda: sample("beckmann", unit(0.6, 0, 0.8), (0.0, 0.5), 1.0, "vndf"),
              lambda w: np.allclose(w, sample("beckmann", unit(0.6, 0, 0.8), (0.0, 0.5), 1.0, "vndf", "float64"),
                                    atol=1e-4))],
+    "beckmann-vndf-flat-end": [
+        Case("cos = 0.7576, alpha = 0.5 (cot = 2.32 < XLIM), u1 = 1 - 2^-24: the root lies 0.01 below cot, where "
+             "the interpolated guess reaches cot (F' = 0 there: bisection would take over from the middle); from "
+             "the end model's guess the slope is the float64 bisection's, 2.3111657 (in float32 too)",
+             lambda: [sample("beckmann", unit(math.sqrt(1 - 0.7576**2), 0, 0.7576), (BELOW_ONE, 0.5), 0.5, "vndf", p)
+                      for p in ("float32", "float64")],
+             lambda ws: all(abs(-w[0] / w[2] / 0.5 - 2.3111657058) < 2e-5 for w in ws)),
+        Case("grazing, cos = 0.05, alpha = 0.05 (cot = 1.0013), u1 = 1 - 2^-23: the guess from the table lies 4e-6 "
+             "below cot, above the root (1e-3 below it), and Newton from there would jump far below; the end model "
+             "is the guess: slope 1.000166 (float64 bisection) within 1e-4 in both precisions",
+             lambda: [sample("beckmann", unit(math.sqrt(1 - 0.05**2), 0, 0.05), (1 - 2.0**-23, 0.5), 0.05, "vndf", p)
+                      for p in ("float32", "float64")],
+             lambda ws: all(abs(-w[0] / w[2] / 0.05 - 1.0001660046) < 1e-4 for w in ws))],
     "beckmann-vndf-converged": [Case("a converged Newton iterate is kept: float32 agrees with float64",
                                      lambda: sample("beckmann", unit(0.6, 0, 0.8), (0.5, 0.5), 0.5, "vndf"),
                                      lambda w: np.allclose(w, sample("beckmann", unit(0.6, 0, 0.8), (0.5, 0.5), 0.5,

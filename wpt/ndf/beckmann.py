@@ -173,7 +173,8 @@ def _erfc_from(x: wp.float64, g: wp.float64):  # noqa: F811 (a Warp overload, ch
 @wp.func
 def _expm1_small(d: wp.float32):
     """exp(d) - 1 to float32's relative precision: a Taylor polynomial for |d| < 0.25 (first
-    omitted term d^7/7! < 1.3e-8 relative), else exp(d) - 1 (no cancellation left to lose)."""
+    omitted term d^7/7! < 1.3e-8 relative), else exp(d) - 1 (no cancellation left to lose; -1
+    for any d below -104)."""
     if wp.abs(d) < wp.float32(0.25):
         return d * (wp.float32(1.0) + d * (wp.float32(0.5) + d * (wp.float32(1.0 / 6.0) + d * (
             wp.float32(1.0 / 24.0) + d * (wp.float32(1.0 / 120.0) + d * wp.float32(1.0 / 720.0))))))
@@ -182,8 +183,7 @@ def _expm1_small(d: wp.float32):
 
 @wp.func
 def _expm1_small(d: wp.float64):  # noqa: F811 (a Warp overload, chosen by the argument's type)
-    """exp(d) - 1 in float64 (relative error ~1e-16/|d|: enough where F' is large, see the
-    caller; float64's rounding of F itself is 1e-16)."""
+    """exp(d) - 1 in float64 (wpt.shading.expm1_)."""
     return expm1_(d)
 
 
@@ -270,25 +270,33 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any, tab: wp.array2d
     x1 = tab[row, c + wp.static(tables.N_BV_L)] + (tab[row, c + wp.static(tables.N_BV_L + 1)]
                                                    - tab[row, c + wp.static(tables.N_BV_L)]) * wb
     x = wp.clamp(x0 + (x1 - x0) * wa, lo, hi)  # guard: beckmann-vndf-guess
-    x_prev = type(u1)(1.0e30)  # the x before this one (none yet: outside the bracket)
-    # where the bracket ends at cot (cot < XLIM), the density vanishes there and F flattens: as
-    # u1 -> 1 the root sits where F(x) - target is a difference of two numbers near F(cot)
-    # (~tan/sqrt(pi) at grazing), whose float32 rounding would hide it; there the value is
-    # (F(x) - F(cot)) + (1 - e1) F(cot), with F(x) - F(cot) = erf(x) - erf(cot) + k g(cot)
-    # expm1(cot^2 - x^2), no term of which rounds by more than float32's eps times 1 or times
-    # itself
-    flat = cot_t < type(u1)(XLIM)
+    # as u1 -> 1 the root sits where F(x) - target is a difference of two numbers near F(cot)
+    # (2, or ~tan/sqrt(pi) at grazing), whose float32 rounding would hide it (the remaining
+    # mass (1 - u1) F(cot) is as small as F's rounding): for x > 0 the value is formed as
+    # (1 - e1) F(cot) - (F(cot) - F(x)) with F(cot) - F(x) from differences of small terms
     r_hi = _erfc_from(cot_t, g_hi)  # 1 - erf(cot)
     rest = (one - e1) * f_hi
+    if cot_t < type(u1)(XLIM):
+        # where the bracket ends at cot the density vanishes linearly: near cot, F(cot) - F(x) ~
+        # k g(cot) (cot - x)^2, so the root lies about d = sqrt((1 - e1) F(cot) / (k g(cot))) below
+        # cot, and never above cot - d (F's mass there is at least the model's: g(t) >= g(cot)
+        # for |t| <= cot). Where the model holds (g(x)/g(cot) - 1 ~ d (2 cot - d) < 0.02) it is
+        # the guess: the table interpolates x, whose error at the end exceeds d itself as u1 ->
+        # 1, and Newton from above d's scale jumps far below (from cot itself it cannot start:
+        # F' = 0); from cot - d the steps converge from below, as Heron's root iteration does
+        d_end = wp.sqrt(rest / (k * g_hi))
+        if x >= hi or d_end * wp.abs(two * cot_t - d_end) < type(u1)(0.02):  # guard: beckmann-vndf-flat-end
+            x = wp.max(cot_t - d_end, lo)
+    x_prev = type(u1)(1.0e30)  # the x before this one (none yet: outside the bracket)
     for _it in range(8):
-        g = zero
+        g = wp.exp(-x * x)
         value = zero
-        if flat:
-            em = _expm1_small((cot_t - x) * (cot_t + x))
-            g = g_hi * (one + em)
-            value = (r_hi - _erfc_from(x, g)) + k * g_hi * em + rest
+        if x > zero:
+            # the upper tail: F(x) - target = (1 - e1) F(cot) - (F(cot) - F(x)), the last
+            # difference as erfc(cot) - erfc(x) + k (g(x) - g(cot)), g(x) - g(cot) =
+            # -g(x) expm1(x^2 - cot^2) (no overflow for any cot)
+            value = (r_hi - _erfc_from(x, g)) - k * g * _expm1_small((x - cot_t) * (x + cot_t)) + rest
         else:
-            g = wp.exp(-x * x)
             value = _visible_cdf(x, g, k) - target
         if value > zero:
             hi = x

@@ -399,7 +399,7 @@ GUARD_CASES: dict[str, list[Case]] = {
                                    lambda ws: all(np.allclose(w, sample("beckmann", unit(0.995, 0, 0.0998), (u, 0.5),
                                                                         1.0, "vndf", "float64"), atol=1e-4)
                                                   for w, u in zip(ws, (1e-4, 0.3, 0.999))))],
-    "beckmann-vndf-lim-x": [Case("near-normal wo (cot = 5e4, erf(cot) = 1), u1 = 1: the bracket ends at XLIM ~ 3.71, "
+    "beckmann-vndf-lim-x": [Case("near-normal wo (cot = 5e4, erf(cot) = 1), u1 = 1: the bracket ends at XLIM ~ 3.62, "
                                  "not at cot; a unit normal", lambda: sample("beckmann", unit(2e-5, 0, 1), (1.0, 0.5),
                                                                              1.0, "vndf"), is_unit)],
     "beckmann-vndf-azimuth": [Case("wo = +z (sin = 0): the azimuth defaults to (1, 0), no 0/0",

@@ -13,11 +13,11 @@ Samplers:
 - ``dcos``: cos(theta_h) = 1/sqrt(1 - alpha^2 ln(1 - u1)) (Mitsuba 3 form, no tan formed),
   phi = 2 pi u2; pdf D cos. ln(1 - u1) is computed as log1p(-u1) with u1 <= 1 - 2^-24.
 - ``vndf``: visible normals after Jakob 2014: stretch wo to alpha = 1, sample the visible-slope
-  CDF  F(x) = 1 + erf(x) + tan(theta) exp(-x^2)/sqrt(pi)  on x in [-3.71, cot theta], and
+  CDF  F(x) = 1 + erf(x) + tan(theta) exp(-x^2)/sqrt(pi)  on x in [-3.62, cot theta], and
   invert it from a tabulated initial guess with **bracketed** Newton steps on the slope x itself
   (at most 8, stopping once the next step is predicted below a quarter ulp (F'' step^2 / 2F'),
   x is a fixed point or the steps cycle between two values, with bisection when a step leaves
-  the bracket, instead of Mitsuba's 3 unguarded steps on b = erf(x); 1.86 steps on average),
+  the bracket, instead of Mitsuba's 3 unguarded steps on b = erf(x); 1.87 steps on average),
   draw y = erfinv(2 u2 - 1), rotate, unstretch. Deviations, for speed and precision: the steps
   are taken on x, not on b, so that a step needs no erfinv; the initial guess is the float64
   inverse on a 32 x 64 grid in tan(theta/2) and logit(u1) (:func:`visible_slope_table`, in the
@@ -27,7 +27,7 @@ Samplers:
   exp(-x^2) erfcx(-x) (no cancellation in the lower tail), with a fitted float32 erfcx
   (:func:`erfcx_`, relative error < 5e-7; float64 uses erfc); float32 erfinv is Giles 2010
   (``wpt.shading.erfinv_``). Normal incidence (sin(theta) < 1e-5) uses the exact 2D Gaussian
-  r = sqrt(-ln(1 - u1)). Deviation: x and y are kept within +-erfinv(1 - 5 2^-24) ~ 3.71, which
+  r = sqrt(-ln(1 - u1)). Deviation: x and y are kept within +-erfinv(1 - 5 2^-24) ~ 3.62, which
   drops visible slopes of relative mass < 1e-6.
 """
 
@@ -118,7 +118,7 @@ def _erfinv_f64(y: float) -> float:
     return x
 
 
-#: The largest visible slope (alpha = 1) the inversion returns, erfinv(1 - 5 2^-24) ~ 3.71: the
+#: The largest visible slope (alpha = 1) the inversion returns, erfinv(1 - 5 2^-24) ~ 3.62: the
 #: bracket [-XLIM, min(cot theta, XLIM)] drops slopes whose relative mass is below 1e-6.
 XLIM = _erfinv_f64(1.0 - 5.0 * 2.0**-24)
 
@@ -274,9 +274,11 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any, tab: wp.array2d
     # (2, or ~tan/sqrt(pi) at grazing), whose float32 rounding would hide it (the remaining
     # mass (1 - u1) F(cot) is as small as F's rounding): for x > 0 the value is formed as
     # (1 - e1) F(cot) - (F(cot) - F(x)) with F(cot) - F(x) from differences of small terms
+    # (only in the top 2% of u1 does that mass come near F's rounding, or the guess near cot)
+    tail = e1 > type(u1)(0.98)
     r_hi = _erfc_from(cot_t, g_hi)  # 1 - erf(cot)
     rest = (one - e1) * f_hi
-    if cot_t < type(u1)(XLIM):
+    if tail and cot_t < type(u1)(XLIM):
         # where the bracket ends at cot the density vanishes linearly: near cot, F(cot) - F(x) ~
         # k g(cot) (cot - x)^2, so the root lies about d = sqrt((1 - e1) F(cot) / (k g(cot))) below
         # cot, and never above cot - d (F's mass there is at least the model's: g(t) >= g(cot)
@@ -291,7 +293,7 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any, tab: wp.array2d
     for _it in range(8):
         g = wp.exp(-x * x)
         value = zero
-        if x > zero:
+        if tail and x > zero:
             # the upper tail: F(x) - target = (1 - e1) F(cot) - (F(cot) - F(x)), the last
             # difference as erfc(cot) - erfc(x) + k (g(x) - g(cot)), g(x) - g(cot) =
             # -g(x) expm1(x^2 - cot^2) (no overflow for any cot)

@@ -276,8 +276,11 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any, tab: wp.array2d
     # (1 - e1) F(cot) - (F(cot) - F(x)) with F(cot) - F(x) from differences of small terms
     # (only in the top 2% of u1 does that mass come near F's rounding, or the guess near cot)
     tail = e1 > type(u1)(0.98)
-    r_hi = _erfc_from(cot_t, g_hi)  # 1 - erf(cot)
-    rest = (one - e1) * f_hi
+    r_hi = zero  # 1 - erf(cot), for the tail only
+    rest = zero
+    if tail:
+        r_hi = _erfc_from(cot_t, g_hi)
+        rest = (one - e1) * f_hi
     if tail and cot_t < type(u1)(XLIM):
         # where the bracket ends at cot the density vanishes linearly: near cot, F(cot) - F(x) ~
         # k g(cot) (cot - x)^2, so the root lies about d = sqrt((1 - e1) F(cot) / (k g(cot))) below

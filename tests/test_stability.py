@@ -26,6 +26,7 @@ import wpt.bsdf
 import wpt.ndf
 from wpt import _warp, shading, tables
 from wpt import stability as st
+from wpt.ndf.beckmann import XLIM
 from wpt.shading import LAMBDA_MAX, ONE_MINUS_EPS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -385,6 +386,18 @@ GUARD_CASES: dict[str, list[Case]] = {
              lambda: [sample("beckmann", unit(math.sqrt(1 - 0.05**2), 0, 0.05), (1 - 2.0**-23, 0.5), 0.05, "vndf", p)
                       for p in ("float32", "float64")],
              lambda ws: all(abs(-w[0] / w[2] / 0.05 - 1.0001660046) < 1e-4 for w in ws))],
+    "beckmann-vndf-clamp-end": [
+        Case("cos = 0.7576, alpha = 0.05 (stretched cot = 23 > XLIM), u1 = 1 - 2^-23: the root lies beyond the "
+             "clamp, the Newton step leaves through it, and the clamp is tried and kept: the slope is XLIM (the "
+             "float64 bisection's), within 1e-6 in both precisions (bisection toward it stopped 6e-5 short)",
+             lambda: [sample("beckmann", unit(math.sqrt(1 - 0.7576**2), 0, 0.7576), (1 - 2.0**-23, 0.5), 0.05, "vndf",
+                             p) for p in ("float32", "float64")],
+             lambda ws: all(abs(-w[0] / w[2] / 0.05 - XLIM) < 1e-6 for w in ws)),
+        Case("cos = 0.999, alpha = 0.5, u1 = 1e-7: the same at the lower end, slope -XLIM within 1e-6 (2.6e-6 "
+             "short before)",
+             lambda: [sample("beckmann", unit(math.sqrt(1 - 0.999**2), 0, 0.999), (1e-7, 0.5), 0.5, "vndf", p)
+                      for p in ("float32", "float64")],
+             lambda ws: all(abs(-w[0] / w[2] / 0.5 + XLIM) < 1e-6 for w in ws))],
     "beckmann-vndf-converged": [Case("a converged Newton iterate is kept: float32 agrees with float64",
                                      lambda: sample("beckmann", unit(0.6, 0, 0.8), (0.5, 0.5), 0.5, "vndf"),
                                      lambda w: np.allclose(w, sample("beckmann", unit(0.6, 0, 0.8), (0.5, 0.5), 0.5,

@@ -17,7 +17,7 @@ Samplers:
   invert it from a tabulated initial guess with **bracketed** Newton steps on the slope x itself
   (at most 8, stopping once the next step is predicted below a quarter ulp (F'' step^2 / 2F'),
   x is a fixed point or the steps cycle between two values, with bisection when a step leaves
-  the bracket, instead of Mitsuba's 3 unguarded steps on b = erf(x); 1.87 steps on average),
+  the bracket, or the clamp +-XLIM when it leaves through it, instead of Mitsuba's 3 unguarded steps on b = erf(x); 1.87 steps on average),
   draw y = erfinv(2 u2 - 1), rotate, unstretch. Deviations, for speed and precision: the steps
   are taken on x, not on b, so that a step needs no erfinv; the initial guess is the float64
   inverse on a 32 x 64 grid in tan(theta/2) and logit(u1) (:func:`visible_slope_table`, in the
@@ -254,8 +254,9 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any, tab: wp.array2d
     g_hi = wp.exp(-cot_t * cot_t)
     f_hi = _visible_cdf(cot_t, g_hi, k)
     target = e1 * f_hi
-    lo = type(u1)(-XLIM)
-    hi = wp.min(cot_t, type(u1)(XLIM))  # guard: beckmann-vndf-lim-x
+    xlim = type(u1)(XLIM)
+    lo = -xlim
+    hi = wp.min(cot_t, xlim)  # guard: beckmann-vndf-lim-x
     # initial guess: the float64 inverse tabulated by visible_slope_table, bilinear in
     # s = tan(theta/2) and in the logit of e1 (about 7e-4 from the root: two steps on average)
     fi = wp.clamp(sin_t / (one + cos_t), zero, one) * type(u1)(wp.static(tables.N_BV_S - 1))
@@ -281,7 +282,7 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any, tab: wp.array2d
     if tail:
         r_hi = _erfc_from(cot_t, g_hi)
         rest = (one - e1) * f_hi
-    if tail and cot_t < type(u1)(XLIM):
+    if tail and cot_t < xlim:
         # where the bracket ends at cot the density vanishes linearly: near cot, F(cot) - F(x) ~
         # k g(cot) (cot - x)^2, so the root lies about d = sqrt((1 - e1) F(cot) / (k g(cot))) below
         # cot, and never above cot - d (F's mass there is at least the model's: g(t) >= g(cot)
@@ -316,7 +317,13 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any, tab: wp.array2d
         nx = (lo + hi) * type(u1)(0.5)
         if deriv > zero:  # guard: beckmann-vndf-deriv
             t = x - value / deriv
-            if t >= lo and t <= hi:  # guard: beckmann-vndf-bracket
+            if (t < lo and lo == -xlim) or (t > hi and hi == xlim):  # guard: beckmann-vndf-clamp-end
+                # the step leaves through the clamp +-XLIM, still an end of the bracket: the root
+                # lies beyond it or near it; the clamp is next (bisection would only halve the
+                # distance to it, 8 steps leaving ~5e-5). If the root lies beyond, the step
+                # from there leaves again and x is a fixed point: the answer is the clamp
+                nx = wp.where(t < lo, lo, hi)
+            elif t >= lo and t <= hi:  # guard: beckmann-vndf-bracket
                 nx = t
                 # Newton's next step would be about |F''/(2F')| step^2: below a quarter ulp of
                 # t, t is the root (to the type's precision)

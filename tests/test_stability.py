@@ -340,7 +340,7 @@ GUARD_CASES: dict[str, list[Case]] = {
     "beckmann-lambda-clamp": [
         Case("a ~ 1e-32: Lambda ~ 3e31 is clamped to LAMBDA_MAX", lambda: lam("beckmann", (1, 0, 1e-36), 1e-4),
              LMAX32),
-        Case("a in [3, 6] (erf(a) - 1 rounds; Lambda ~ 1e-9..1e-17): never negative",
+        Case("a in [3, 6] (Lambda ~ 1e-9..1e-17, the difference of two nearly equal terms): never negative",
              lambda: ndf("beckmann").smith_lambda(np.array([sph(math.atan(1 / (0.5 * a))) for a in
                                                             np.linspace(3, 6, 400)]), 0.5),
              lambda v: bool(np.all(v >= 0) and np.all(np.isfinite(v))))],

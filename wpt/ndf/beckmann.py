@@ -6,6 +6,9 @@ Smith Lambda (exact, erf), with a = 1/(alpha tan(theta)) [W07; Heitz 2014]:
 
     Lambda = (erf(a) - 1)/2 + exp(-a^2) / (2 a sqrt(pi))
 
+evaluated as (exp(-a^2)/(a sqrt(pi)) - erfc(a))/2 with erfc(a) = exp(-a^2) erfcx(a) in float32
+(:func:`erfcx_`, so one exp and no libm erf; 1.03-1.04x on the Beckmann ladder) and erfc in
+float64: no cancellation in 1 - erf(a)
 (not Walter's rational approximation, which Mitsuba 3 uses: it breaks the weak white furnace
 test by up to 0.3%).
 
@@ -58,7 +61,6 @@ def d(wm: Any, alpha: Any, tab: wp.array2d(dtype=Any), row: int):
 @wp.func
 def smith_lambda(w: Any, alpha: Any, tab: wp.array2d(dtype=Any), row: int):
     zero = type(alpha)(0.0)
-    one = type(alpha)(1.0)
     half = type(alpha)(0.5)
     alp = clamp_alpha(alpha)
     z = wp.abs(w[2])
@@ -68,9 +70,11 @@ def smith_lambda(w: Any, alpha: Any, tab: wp.array2d(dtype=Any), row: int):
     if z == zero:  # guard: beckmann-lambda-horizon
         return type(alpha)(LAMBDA_MAX)
     a = z / (alp * st)
-    if a > type(alpha)(6.0):  # guard: beckmann-lambda-erf (Lambda < 1e-17 here; erf(a) - 1 is all rounding)
+    if a > type(alpha)(6.0):  # guard: beckmann-lambda-erf (Lambda < 1e-17 here)
         return zero
-    lam = half * (wp.erf(a) - one) + wp.exp(-a * a) * type(alpha)(SQRT_PI_INV) * half / a
+    # (erf(a) - 1)/2 = -erfc(a)/2, erfc from g = exp(-a^2) (float32: g erfcx(a))
+    g = wp.exp(-a * a)
+    lam = half * (g * type(alpha)(SQRT_PI_INV) / a - _erfc_from(a, g))
     return wp.clamp(lam, zero, type(alpha)(LAMBDA_MAX))  # guard: beckmann-lambda-clamp
 
 

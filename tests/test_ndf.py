@@ -390,8 +390,8 @@ def test_beckmann_vndf_slopes_match_an_independent_float64_inversion():
     0.05 .. 1, u1 from 1e-7 to 1 - 2^-24 (the last float32 values below 1 included, where the
     remaining mass (1 - u1) F(cot) is as small as float32's rounding of F, and, where the bracket
     ends at cot, the density vanishes). Tolerances: float64 within 1e-9 (1e-10 measured, as u1 ->
-    1, where the reference's F, within an ulp of 2, resolves x to about 7e-11); float32 within 3e-4 (1e-4 measured, as u1 -> 1) and 1e-4
-    for u1 in [1e-3, 1 - 1e-3]."""
+    1, where the reference's F, within an ulp of 2, resolves x to about 7e-11); float32 within
+    3e-4 (1e-4 measured, as u1 -> 1) and 1e-4 for u1 in [1e-3, 1 - 1e-3]."""
     _warp.init()
     cts = [0.999, 0.9, 0.7576, 0.5, 0.2, 0.05, 0.005]
     us = [1e-7, 1e-5, 1e-3, 0.3, 0.7, 1 - 1e-3, 1 - 1e-5, 1 - 1e-6, 1 - 2.0**-23, 1 - 2.0**-24]

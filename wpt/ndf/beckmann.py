@@ -6,11 +6,10 @@ Smith Lambda (exact, erf), with a = 1/(alpha tan(theta)) [W07; Heitz 2014]:
 
     Lambda = (erf(a) - 1)/2 + exp(-a^2) / (2 a sqrt(pi))
 
-evaluated as (exp(-a^2)/(a sqrt(pi)) - erfc(a))/2 with erfc(a) = exp(-a^2) erfcx(a) in float32
-(:func:`erfcx_`, so one exp and no libm erf; 1.03-1.04x on the Beckmann ladder) and erfc in
-float64: no cancellation in 1 - erf(a)
 (not Walter's rational approximation, which Mitsuba 3 uses: it breaks the weak white furnace
-test by up to 0.3%).
+test by up to 0.3%), evaluated as (exp(-a^2)/(a sqrt(pi)) - erfc(a))/2, with no cancellation in
+1 - erf(a): erfc(a) = exp(-a^2) erfcx(a) in float32 (:func:`erfcx_`, so one exp and no libm erf;
+1.03-1.04x on the Beckmann ladder), erfc in float64.
 
 Samplers:
 - ``dcos``: cos(theta_h) = 1/sqrt(1 - alpha^2 ln(1 - u1)) (Mitsuba 3 form, no tan formed),
@@ -20,7 +19,8 @@ Samplers:
   invert it from a tabulated initial guess with **bracketed** Newton steps on the slope x itself
   (at most 8, stopping once the next step is predicted below a quarter ulp (F'' step^2 / 2F'),
   x is a fixed point or the steps cycle between two values, with bisection when a step leaves
-  the bracket, or the clamp +-XLIM when it leaves through it, instead of Mitsuba's 3 unguarded steps on b = erf(x); 1.87 steps on average),
+  the bracket, or the clamp +-XLIM when it leaves through it, instead of Mitsuba's 3 unguarded
+  steps on b = erf(x); 1.87 steps on average),
   draw y = erfinv(2 u2 - 1), rotate, unstretch. Deviations, for speed and precision: the steps
   are taken on x, not on b, so that a step needs no erfinv; the initial guess is the float64
   inverse on a 32 x 64 grid in tan(theta/2) and logit(u1) (:func:`visible_slope_table`, in the

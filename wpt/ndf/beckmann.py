@@ -9,7 +9,7 @@ Smith Lambda (exact, erf), with a = 1/(alpha tan(theta)) [W07; Heitz 2014]:
 (not Walter's rational approximation, which Mitsuba 3 uses: it breaks the weak white furnace
 test by up to 0.3%), evaluated as (exp(-a^2)/(a sqrt(pi)) - erfc(a))/2, with no cancellation in
 1 - erf(a): erfc(a) = exp(-a^2) erfcx(a) in float32 (:func:`erfcx_`, so one exp and no libm erf;
-1.03-1.04x on the Beckmann ladder), erfc in float64.
+the speed-up is measured in the README's speed section), erfc in float64.
 
 Samplers:
 - ``dcos``: cos(theta_h) = 1/sqrt(1 - alpha^2 ln(1 - u1)) (Mitsuba 3 form, no tan formed),

@@ -378,3 +378,16 @@ def test_delta_path(kind, name):
             elif np.any(delta):
                 problems.append(f"{tag}: alpha >= 1e-3 must not take the delta path")
     assert not problems, f"{kind}/{name}:\n" + "\n".join(problems)
+
+
+def test_disk_cached_coat_albedo_is_the_quadrature(tmp_path, monkeypatch):
+    """coat_albedo (the plastic's E_s table through wpt's disk cache) gives _coat_albedo's values
+    bit for bit, when it fills the cache and when it reads it back; another roughness is another
+    entry."""
+    monkeypatch.setenv("WPT_CACHE_DIR", str(tmp_path))
+    ref = wpt.bsdf._coat_albedo("ggx", 0.3, "height-correlated", "vndf", 1.5)
+    for _ in range(2):  # fills the cache, then reads it
+        assert np.array_equal(wpt.bsdf.coat_albedo("ggx", 0.3, "height-correlated", "vndf", 1.5), ref)
+    assert len(list((tmp_path / "coat").iterdir())) == 1
+    other = wpt.bsdf.coat_albedo("ggx", 0.6, "height-correlated", "vndf", 1.5)
+    assert len(list((tmp_path / "coat").iterdir())) == 2 and not np.array_equal(other, ref)

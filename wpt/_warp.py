@@ -25,6 +25,20 @@ def init() -> None:
         _ready = True
 
 
+_digest = None
+
+
+def source_digest() -> bytes:
+    """SHA-1 of the package's Python sources (computed once per process)."""
+    global _digest
+    if _digest is None:
+        h = hashlib.sha1()
+        for p in sorted(pathlib.Path(__file__).parent.rglob("*.py")):
+            h.update(p.read_bytes())
+        _digest = h.digest()
+    return _digest
+
+
 def _source_tag() -> int:
     """A hash of the package's Python sources, as an int that kernels reference.
 
@@ -32,10 +46,7 @@ def _source_tag() -> int:
     NDF dispatch), so an edited NDF would otherwise load a stale cached binary. Every kernel of
     wpt references this constant, which folds the sources into the hash.
     """
-    h = hashlib.sha1()
-    for p in sorted(pathlib.Path(__file__).parent.rglob("*.py")):
-        h.update(p.read_bytes())
-    return int.from_bytes(h.digest()[:4], "little") & 0x7FFFFFFF
+    return int.from_bytes(source_digest()[:4], "little") & 0x7FFFFFFF
 
 
 SOURCE_TAG = wp.constant(_source_tag())

@@ -451,6 +451,18 @@ def _coat_albedo(ndf: str, alpha: float, masking: str, sampler: str, coat_ior: f
     return np.clip(out, 0.0, 1.0)  # guard: coat-albedo-clip
 
 
+def coat_albedo(ndf: str, alpha: float, masking: str, sampler: str, coat_ior: float) -> np.ndarray:
+    """:func:`_coat_albedo` memoized in wpt's disk cache (:mod:`wpt._cache`), keyed by its
+    arguments, the Warp version and the package's sources (:func:`wpt._warp.source_digest`;
+    the quadrature evaluates the coat through the kernels, so an edited BSDF recomputes it).
+    The quadrature takes about a second per roughness, which a plastic ladder would otherwise
+    pay for every rung at every start."""
+    from wpt import _cache
+
+    k = _cache.key("coat", _warp.source_digest(), wp.__version__, ndf, float(alpha), masking, sampler, float(coat_ior))
+    return _cache.load_or_build("coat", k, lambda: {"es": _coat_albedo(ndf, alpha, masking, sampler, coat_ior)})["es"]
+
+
 def _smooth_coat_albedo(coat_ior: float) -> np.ndarray:
     """E_s(mu) = F_dielectric(mu) for a smooth (delta) coat, in float64."""
     mu = tables.es_grid()
@@ -466,7 +478,7 @@ def plastic_row(row: np.ndarray, ndf: str, alpha: float, masking: str, sampler: 
     if alpha < DELTA_ALPHA:
         es = _smooth_coat_albedo(coat_ior)
     else:
-        es = _coat_albedo(ndf, alpha, masking, sampler, coat_ior)
+        es = coat_albedo(ndf, alpha, masking, sampler, coat_ior)
     row = row.copy()
     row[tables.TAB_ES : tables.TAB_ES + tables.N_ES] = es
     # E_avg = 2 int E(mu) mu dmu, exact for the piecewise-linear interpolant the kernel uses

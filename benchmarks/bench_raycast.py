@@ -62,7 +62,7 @@ def wpt_packet(acc: Accel, o: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp.vec3
         dx[k] = v[0]
         dy[k] = v[1]
         dz[k] = v[2]
-    t, j, s, u, vv = closest_hit_packet(acc, o[0], dx, dy, dz, PACKET)
+    t, j, s, u, vv = closest_hit_packet(acc, o[0], dx, dy, dz, PACKET, wp.uint64(0), 0, -1)  # the BVH walk
     for k in range(PACKET):
         i = g * PACKET + k
         if t[k] == NOT_TRACED:  # an incoherent packet: each ray alone, as the renderer does

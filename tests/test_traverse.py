@@ -537,7 +537,7 @@ def _packet(acc: Accel, o: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp.vec3), 
         dx[k] = v[0]
         dy[k] = v[1]
         dz[k] = v[2]
-    tt, j, s, u, vv = closest_hit_packet(acc, o[g], dx, dy, dz, n[g])
+    tt, j, s, u, vv = closest_hit_packet(acc, o[g], dx, dy, dz, n[g], wp.uint64(0), 0, -1)
     for k in range(PACKET):
         tk = tt[k]
         sk = s[k]

@@ -92,11 +92,12 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
             return face_mat[face]
 
     @wp.func
-    def camera_hits(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, n: int):
-        """The primary hits of a pixel's pass (wpt's BVH), or nothing (a wp.Mesh traces them
-        one by one in the path loop)."""
+    def camera_hits(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, n: int, span: wp.vec2i, cand: wp.uint64):
+        """The primary hits of a pixel's pass (wpt's BVH; ``span``: the pixel's list of
+        triangles in ``cand``, wpt.primary), or nothing (a wp.Mesh traces them one by one in
+        the path loop)."""
         if wp.static(packets):
-            return closest_hit_packet(acc, o, dx, dy, dz, n)
+            return closest_hit_packet(acc, o, dx, dy, dz, n, cand, span[0], span[1])
         else:
             return _vecp(), _vecpi(), _vecpi(), _vecp(), _vecp()
 
@@ -151,6 +152,8 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
         accum2: wp.array(dtype=wp.vec3),
         bad: wp.array(dtype=int),
         rays: wp.array(dtype=wp.int64),
+        pix_span: wp.array(dtype=wp.vec2i),
+        pix_cand: wp.uint64,
     ):
         tid = wp.tid()
         pix = pix_offset + tid
@@ -169,6 +172,9 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
         sum_l2 = wp.vec3(0.0)
         n_bad = int(0)
         n_rays = wp.int64(0)
+        span = wp.vec2i(0, -1)
+        if wp.static(packets):
+            span = pix_span[pix]
         for g in range(s_begin, s_end, PACKET):
             n_g = wp.min(PACKET, s_end - g)
             # the camera rays of up to PACKET samples, through uniform points of the pixel (box
@@ -203,7 +209,7 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
             cdx = wp.cw_div(cdx, ln)
             cdy = wp.cw_div(cdy, ln)
             cdz = wp.cw_div(cdz, ln)
-            pt, pj, ps, pu, pv = camera_hits(acc, cam_origin, cdx, cdy, cdz, n_g)
+            pt, pj, ps, pu, pv = camera_hits(acc, cam_origin, cdx, cdy, cdz, n_g, span, pix_cand)
             for k in range(n_g):
                 rng = rngs[k]
                 ro = cam_origin

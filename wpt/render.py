@@ -82,6 +82,9 @@ def scene_config(scene: SceneSpec):
 
 #: trace the camera rays of a pixel's pass as one packet (wpt's BVH; see wpt.kernels)
 CAMERA_PACKETS = True
+#: and test a packet against its pixel's list of triangles instead of walking the BVH
+#: (wpt.primary; False: every packet walks the BVH, the same hits)
+CAMERA_LISTS = True
 
 
 def get_kernel(config, own_accel: bool = True):
@@ -224,6 +227,18 @@ class Renderer:
         self.light_area = float(cdf[-1])
         self.light_cdf = wp.array(cdf.astype(np.float32), dtype=float, device=dev)
         self.cam = _camera(s)
+        span = np.tile(np.array([0, -1], np.int32), (1, 1))
+        from wpt.primary import CAND_DTYPE, pixel_lists_cached
+        from wpt.traverse import Cand
+
+        cand = np.zeros(1, CAND_DTYPE)
+        if self.accel == "wpt" and CAMERA_PACKETS and CAMERA_LISTS:
+            self.pixel_lists = pl = pixel_lists_cached(self.accel_data, *self.cam, self.width, self.height)
+            span, cand = pl.span, (pl.cand if len(pl.cand) else cand)
+        elif self.accel == "wpt" and CAMERA_PACKETS:
+            span = np.tile(span, (self.npix, 1))
+        self.pix_span = wp.array(span, dtype=wp.vec2i, device=dev)
+        self.pix_cand = wp.array(cand.view(Cand.numpy_dtype()), dtype=Cand, device=dev)
         self.accum = wp.zeros(self.npix, dtype=wp.vec3, device=dev)
         self.accum2 = wp.zeros(self.npix, dtype=wp.vec3, device=dev)
         self.bad = wp.zeros(self.npix, dtype=int, device=dev)
@@ -239,7 +254,8 @@ class Renderer:
                 self.light_p0, self.light_e1, self.light_e2, self.light_n, self.light_le, self.light_cdf,
                 self.light_area, wp.vec3(*s.env_radiance), wp.vec3(*o), wp.vec3(*f), wp.vec3(*r), wp.vec3(*u),
                 th, self.width, self.height, offset, s0, s1, self.spp_stride, int(s.seed), int(s.max_depth),
-                int(s.rr_depth), self.accum, self.accum2, self.bad, self.rays,
+                int(s.rr_depth), self.accum, self.accum2, self.bad, self.rays, self.pix_span,
+                wp.uint64(self.pix_cand.ptr or 0),
             ],
             device=self.device,
         )

@@ -66,6 +66,14 @@ class Tri:
 
 
 @wp.struct
+class Cand:
+    """An entry of a pixel's list of triangles (wpt.primary): the instance and the slot."""
+
+    inst: wp.int32
+    slot: wp.int32
+
+
+@wp.struct
 class Inst:
     """An instance: its world box, translation (local -> world), where its BLAS starts, and its
     mesh's convexity and bounding balls."""
@@ -733,8 +741,77 @@ def _dp8(a: _vecp, b: _vecp, c: _vecp, d: _vecp):
     return diff + err
 
 
+@wp.func(inline=True)
+def _packet_tri(tr: Tri, ol: wp.vec3, kx: int, ky: int, kz: int, sx8: _vecp, sy8: _vecp, sz8: _vecp, n: int,
+                inst: int, s: int, best: _vecp, b_inst: _vecpi, b_slot: _vecpi, b_u: _vecp, b_v: _vecp):
+    """The watertight test of triangle ``tr`` (slot ``s`` of instance ``inst``, origin ``ol`` in
+    its space) against a packet's lanes < n, with each lane's shear constants and the single-ray
+    test's operations per lane: the lanes' nearest hits so far, updated."""
+    A = tr.a - ol
+    B = tr.b - ol
+    C = tr.c - ol
+    Ax = _vecp(A[kx]) - sx8 * A[kz]
+    Ay = _vecp(A[ky]) - sy8 * A[kz]
+    Bx = _vecp(B[kx]) - sx8 * B[kz]
+    By = _vecp(B[ky]) - sy8 * B[kz]
+    Cx = _vecp(C[kx]) - sx8 * C[kz]
+    Cy = _vecp(C[ky]) - sy8 * C[kz]
+    U = _dp8(Cx, By, Cy, Bx)
+    V = _dp8(Ax, Cy, Ay, Cx)
+    W = _dp8(Bx, Ay, By, Ax)
+    T = wp.cw_mul(U, sz8 * A[kz]) + wp.cw_mul(V, sz8 * B[kz]) + wp.cw_mul(W, sz8 * C[kz])
+    det = U + V + W
+    idet = wp.cw_div(_vecp(1.0), det)
+    t8 = wp.cw_mul(T, idet)
+    u8 = wp.cw_mul(U, idet)
+    v8 = wp.cw_mul(V, idet)
+    # lanes whose edge functions are all nonzero (the product may underflow: then the slow
+    # path below, which decides alike): all of one sign is inside, branch-free on all lanes
+    pz = wp.cw_mul(wp.cw_mul(U, V), W)
+    mn = wp.min(U, wp.min(V, W))
+    mx = wp.max(U, wp.max(V, W))
+    edge = bool(False)
+    for k in range(wp.static(PACKET)):
+        # (selects, not and/or, which Warp short-circuits with branches)
+        fast = pz[k] != 0.0
+        inside = (mn[k] > 0.0) != (mx[k] < 0.0)  # all of one sign (none is zero)
+        front = wp.where(det[k] > 0.0, T[k] >= 0.0, T[k] <= 0.0)
+        # lanes >= n have best = -1: never hit
+        h = wp.where(fast, wp.where(inside, wp.where(front, wp.where(t8[k] >= 0.0, t8[k] < best[k], False), False),
+                                    False), False)
+        best[k] = wp.where(h, t8[k], best[k])
+        b_inst[k] = wp.where(h, inst, b_inst[k])
+        b_slot[k] = wp.where(h, s, b_slot[k])
+        b_u[k] = wp.where(h, u8[k], b_u[k])
+        b_v[k] = wp.where(h, v8[k], b_v[k])
+        edge = wp.where(fast, edge, True)
+    if edge:
+        for k in range(n):  # a loop, not unrolled: compile time
+            if pz[k] == 0.0:
+                # exactly on an edge in float32, or an edge function that small: decide in
+                # float64 where one is zero, as Warp does
+                Uk = U[k]
+                Vk = V[k]
+                Wk = W[k]
+                Tk = T[k]
+                if Uk == 0.0 or Vk == 0.0 or Wk == 0.0:
+                    Uk = float(wp.float64(Cx[k]) * wp.float64(By[k]) - wp.float64(Cy[k]) * wp.float64(Bx[k]))
+                    Vk = float(wp.float64(Ax[k]) * wp.float64(Cy[k]) - wp.float64(Ay[k]) * wp.float64(Cx[k]))
+                    Wk = float(wp.float64(Bx[k]) * wp.float64(Ay[k]) - wp.float64(By[k]) * wp.float64(Ax[k]))
+                    Tk = Uk * (sz8[k] * A[kz]) + Vk * (sz8[k] * B[kz]) + Wk * (sz8[k] * C[kz])
+                h, t, u, v = _lane_hit(Uk, Vk, Wk, Tk, Uk + Vk + Wk)
+                if h and t >= 0.0 and t < best[k]:
+                    best[k] = t
+                    b_inst[k] = inst
+                    b_slot[k] = s
+                    b_u[k] = u
+                    b_v[k] = v
+    return best, b_inst, b_slot, b_u, b_v
+
+
 @wp.func(inline=False)
-def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, n: int):
+def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, n: int, cand: wp.uint64, first: int,
+                       count: int):
     """Nearest hits of n <= PACKET rays sharing origin ``o``: per lane (t, instance, slot, u, v)
     as :func:`closest_hit_slot` gives them (t = -1 for a miss; lanes >= n are ignored), or
     t = :data:`NOT_TRACED` on every lane when the packet is not coherent.
@@ -745,7 +822,12 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
     all lanes at once with the single-ray test's own operations per lane; a lane's answer is
     the single ray's (exact ties between two triangles at one distance may resolve to the other
     one). Otherwise nothing is traced: the caller traces each ray alone (a traversal here would
-    be one more copy of the single-ray code to compile)."""
+    be one more copy of the single-ray code to compile).
+
+    With ``count`` >= 0 a coherent packet tests only the triangles ``first .. first + count - 1``
+    of the (instance, slot) list at address ``cand`` (:class:`wp.vec2i` records) instead of
+    walking the BVH: :func:`wpt.primary.pixel_lists`, the triangles a pixel's camera rays can
+    hit. ``count`` = -1: walk the BVH."""
     # lanes past n repeat lane 0, so that they do not widen the packet's bounds
     for k in range(wp.static(PACKET)):
         if k >= n:
@@ -787,7 +869,14 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
     b_slot = _vecpi(-1)
     b_u = _vecp()
     b_v = _vecp()
-    if coherent:
+    if coherent and count >= 0:
+        lst = wp.array(ptr=cand, shape=(first + count,), dtype=Cand)
+        for c in range(first, first + count):
+            j = lst[c].inst
+            s = lst[c].slot
+            best, b_inst, b_slot, b_u, b_v = _packet_tri(tris_of(acc)[s], o - insts_of(acc)[j].offset, kx, ky, kz, sx8,
+                                                         sy8, sz8, n, j, s, best, b_inst, b_slot, b_u, b_v)
+    elif coherent:
         kx = r0.kx
         ky = r0.ky
         kz = r0.kz
@@ -834,51 +923,8 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
                     first = insts_of(acc)[inst].tri0 + (code >> 3)
                     for q in range(code & 7):
                         s = first + q
-                        tr = tris_of(acc)[s]
-                        A = tr.a - ol
-                        B = tr.b - ol
-                        C = tr.c - ol
-                        Ax = _vecp(A[kx]) - sx8 * A[kz]
-                        Ay = _vecp(A[ky]) - sy8 * A[kz]
-                        Bx = _vecp(B[kx]) - sx8 * B[kz]
-                        By = _vecp(B[ky]) - sy8 * B[kz]
-                        Cx = _vecp(C[kx]) - sx8 * C[kz]
-                        Cy = _vecp(C[ky]) - sy8 * C[kz]
-                        U = _dp8(Cx, By, Cy, Bx)
-                        V = _dp8(Ax, Cy, Ay, Cx)
-                        W = _dp8(Bx, Ay, By, Ax)
-                        T = wp.cw_mul(U, sz8 * A[kz]) + wp.cw_mul(V, sz8 * B[kz]) + wp.cw_mul(W, sz8 * C[kz])
-                        det = U + V + W
-                        idet = wp.cw_div(_vecp(1.0), det)
-                        t8 = wp.cw_mul(T, idet)
-                        u8 = wp.cw_mul(U, idet)
-                        v8 = wp.cw_mul(V, idet)
-                        for k in range(n):  # a loop, not unrolled: compile time
-                            Uk = U[k]
-                            Vk = V[k]
-                            Wk = W[k]
-                            h = bool(False)
-                            t = float(0.0)
-                            u = float(0.0)
-                            v = float(0.0)
-                            if Uk == 0.0 or Vk == 0.0 or Wk == 0.0:
-                                # exactly on an edge in float32: decide in float64, as Warp does
-                                Uk = float(wp.float64(Cx[k]) * wp.float64(By[k]) - wp.float64(Cy[k]) * wp.float64(Bx[k]))
-                                Vk = float(wp.float64(Ax[k]) * wp.float64(Cy[k]) - wp.float64(Ay[k]) * wp.float64(Cx[k]))
-                                Wk = float(wp.float64(Bx[k]) * wp.float64(Ay[k]) - wp.float64(By[k]) * wp.float64(Ax[k]))
-                                Tk = Uk * (sz8[k] * A[kz]) + Vk * (sz8[k] * B[kz]) + Wk * (sz8[k] * C[kz])
-                                h, t, u, v = _lane_hit(Uk, Vk, Wk, Tk, Uk + Vk + Wk)
-                            else:
-                                h = _lane_in(Uk, Vk, Wk, T[k], det[k])
-                                t = t8[k]
-                                u = u8[k]
-                                v = v8[k]
-                            if h and t >= 0.0 and t < best[k]:
-                                best[k] = t
-                                b_inst[k] = inst
-                                b_slot[k] = s
-                                b_u[k] = u
-                                b_v[k] = v
+                        best, b_inst, b_slot, b_u, b_v = _packet_tri(tris_of(acc)[s], ol, kx, ky, kz, sx8, sy8, sz8, n, inst, s,
+                                                                    best, b_inst, b_slot, b_u, b_v)
                     worst = float(-1.0)
                     for k in range(wp.static(PACKET)):
                         worst = wp.max(worst, best[k])

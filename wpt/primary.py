@@ -187,26 +187,21 @@ def pixel_lists(acc, origin, fwd, right, up, tan_half_x: float, width: int, heig
         a, b, c = (f32(t[s0:s0 + m]) + off for t in (acc.tri_a, acc.tri_b, acc.tri_c))
         if s0 not in vids:  # corner ids are in instance space: one per bottom level
             vids[s0] = _vertex_ids(*(t[s0:s0 + m] for t in (acc.tri_a, acc.tri_b, acc.tri_c)))
-        keep = _kept(acc, j, a, b, c, eye, vids[s0])
-        cam = np.stack([(t - eye) @ to_cam.T for t in (a, b, c)], axis=1)  # (m, 3 corners, (z, x, y))
+        ids = np.flatnonzero(_kept(acc, j, a, b, c, eye, vids[s0]))
+        m = len(ids)
+        cam = np.stack([(t[ids] - eye) @ to_cam.T for t in (a, b, c)], axis=1)  # (m, 3 corners, (z, x, y))
         side = cam @ planes.T  # (m, 3, 4)
         inside = (side > 0).all(axis=(1, 2))
         outside = (side <= 0).all(axis=1).any(axis=1)
-        scale = np.abs(eye).max() + np.abs(off).max() + np.abs(np.stack([a, b, c], 1) - off).max(axis=(1, 2))
+        scale = np.abs(eye).max() + np.abs(off).max() + np.abs(np.stack([t[ids] for t in (a, b, c)], 1) - off).max(axis=(1, 2))
         lo = np.full((m, 2), np.inf)
         hi = np.full((m, 2), -np.inf)
         zmin = np.full(m, np.inf)
-        ok = keep & inside
-        proj = cam[ok][:, :, 1:] / cam[ok][:, :, :1]
-        lo[ok], hi[ok] = proj.min(axis=1), proj.max(axis=1)
-        zmin[ok] = cam[ok][:, :, 0].min(axis=1)
-        zmax = np.where(ok, cam[:, :, 0].max(axis=1), np.inf)  # clipped ones cover nothing (below)
-        nrm = np.cross(cam[:, 1] - cam[:, 0], cam[:, 2] - cam[:, 0])  # the plane n . q = n . q0, camera space
-        # the planes through the eye and each edge: a ray u meets the triangle where every
-        # edges[:, i] . u has the sign of the corners' triple product (Cramer's rule)
-        edges = np.cross(cam, np.roll(cam, -1, axis=1))
-        orient = np.sign(np.einsum("ij,ij->i", edges[:, 0], cam[:, 2]))
-        for i in np.flatnonzero(keep & ~inside & ~outside):
+        proj = cam[inside][:, :, 1:] / cam[inside][:, :, :1]
+        lo[inside], hi[inside] = proj.min(axis=1), proj.max(axis=1)
+        zmin[inside] = cam[inside][:, :, 0].min(axis=1)
+        zmax = np.where(inside, cam[:, :, 0].max(axis=1), np.inf)  # clipped ones cover nothing (below)
+        for i in np.flatnonzero(~inside & ~outside):
             poly = _clip(cam[i], planes)
             if len(poly) == 0:
                 continue
@@ -217,7 +212,7 @@ def pixel_lists(acc, origin, fwd, right, up, tan_half_x: float, width: int, heig
                 pr = poly[:, 1:] / poly[:, :1]
                 lo[i], hi[i] = pr.min(axis=0), pr.max(axis=0)
         live = np.flatnonzero(np.isfinite(zmin))
-        zl = zmin[live]
+        cam, zl = cam[live], zmin[live]
         pad = PAD_PX + np.where(zl > 0, ROUND_REL * scale[live] / np.maximum(zl, 1e-300) / foot, np.inf)
         pad = np.minimum(pad, 4.0 * (width + height))
         # continuous pixel coordinates: column (x / tx + 1) W / 2, row (1 - y / ty) H / 2
@@ -226,11 +221,20 @@ def pixel_lists(acc, origin, fwd, right, up, tan_half_x: float, width: int, heig
         y0 = np.maximum(np.floor((1 - hi[live, 1] / ty) * height / 2 - pad), 0)
         y1 = np.minimum(np.floor((1 - lo[live, 1] / ty) * height / 2 + pad), height - 1)
         use = (x0 <= x1) & (y0 <= y1)
-        parts.append({"inst": np.full(int(use.sum()), j), "slot": live[use] + s0, "x0": x0[use], "x1": x1[use],
+        nrm = np.cross(cam[:, 1] - cam[:, 0], cam[:, 2] - cam[:, 0])  # the plane n . q = n . q0, camera space
+        # the planes through the eye and each edge: a ray u meets the triangle where every
+        # edges[:, i] . u has the sign of the corners' triple product (Cramer's rule); on the
+        # image plane e . (1, x, y) is g0 + g1 column + g2 row, scaled here to pixels of distance
+        e = np.cross(cam, np.roll(cam, -1, axis=1))
+        e *= np.sign(np.einsum("ij,ij->i", e[:, 0], cam[:, 2]))[:, None, None]
+        g = np.stack([e[..., 0] - e[..., 1] * tx + e[..., 2] * ty, e[..., 1] * 2 * tx / width,
+                      -e[..., 2] * 2 * ty / height], axis=-1)
+        norm = np.hypot(g[..., 1], g[..., 2])
+        g = np.where((norm > 0)[..., None], g / np.maximum(norm, 1e-300)[..., None], 0.0)  # edge-on: no test
+        parts.append({"inst": np.full(int(use.sum()), j), "slot": ids[live[use]] + s0, "x0": x0[use], "x1": x1[use],
                       "y0": y0[use], "y1": y1[use], "pad": pad[use], "z": zl[use] * (1 - Z_REL),
-                      "zmax": zmax[live[use]] * (1 + Z_REL), "n": nrm[live[use]],
-                      "nq": np.einsum("ij,ij->i", nrm[live[use]], cam[live[use], 0]),
-                      "edges": edges[live[use]], "orient": orient[live[use]]})
+                      "zmax": zmax[live[use]] * (1 + Z_REL), "n": nrm[use],
+                      "nq": np.einsum("ij,ij->i", nrm[use], cam[use, 0]), "g": g[use]})
     npix = width * height
     if not parts:
         return PixelLists(np.tile(np.array([0, 0], np.int32), (npix, 1)), np.zeros(0, CAND_DTYPE), 0)
@@ -242,30 +246,27 @@ def pixel_lists(acc, origin, fwd, right, up, tan_half_x: float, width: int, heig
     tri = np.repeat(np.arange(len(cnt)), cnt)
     k = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
     qx, qy = x0[tri] + k % nx[tri], y0[tri] + k // nx[tri]
-    # drop the pairs whose pixel (widened by the pad) lies beyond an edge of the triangle: each
-    # edge's plane through the eye is a line in the image, linear in (column, row)
+    # drop the pairs whose pixel (widened by the pad) lies beyond an edge of the triangle (at
+    # the box corner farthest inside, the edge's line lies more than the pad away)
+    pad = t["pad"][tri]
     far = np.zeros(len(tri), bool)
-    o = t["orient"]
-    exact = o != 0
     for i in range(3):
-        e = t["edges"][:, i] * o[:, None]  # inside: e . (1, x, y) >= 0 on the image plane
-        # e . (1, x, y) as g0 + g1 column + g2 row
-        g1 = e[:, 1] * 2 * tx / width
-        g2 = -e[:, 2] * 2 * ty / height
-        g0 = e[:, 0] - e[:, 1] * tx + e[:, 2] * ty
-        g0, g1, g2 = g0[tri], g1[tri], g2[tri]
-        best = g0 + g1 * np.where(g1 > 0, qx + 1.0, qx * 1.0) + g2 * np.where(g2 > 0, qy + 1.0, qy * 1.0)
-        far |= best < -t["pad"][tri] * np.hypot(g1, g2)
-    sel = ~(far & exact[tri])
-    tri, pix = tri[sel], (qy * width + qx)[sel]
+        g0, g1, g2 = (t["g"][tri, i, q] for q in range(3))
+        far |= g0 + g1 * (qx + (g1 > 0)) + g2 * (qy + (g2 > 0)) < -pad
+    tri, pix = tri[~far], (qy * width + qx)[~far]
     # drop what lies behind a closed convex mesh that covers the whole pixel
     cover = _cover_depth(acc, eye, fw, rt, upv, tx, ty, width, height, t, tri, pix)
-    sel = np.ones(len(tri), bool)
-    maybe = np.flatnonzero(np.isfinite(cover[pix]))
-    sel[maybe] = _plane_depth(t, tri[maybe], pix[maybe], tx, ty, width, height) <= cover[pix[maybe]]
-    tri, pix = tri[sel], pix[sel]
+    cov = cover[pix]
+    drop = t["z"][tri] > cov
+    # a triangle in the pixel has a point no deeper than its deepest vertex: only those that
+    # reach beyond the cover may lie wholly behind it there
+    maybe = np.flatnonzero(~drop & (t["zmax"][tri] > cov))
+    drop[maybe] = _plane_depth(t, tri[maybe], pix[maybe], tx, ty, width, height) > cov[maybe]
+    tri, pix = tri[~drop], pix[~drop]
     # per pixel, nearest first (by the least depth of the triangle's visible part)
-    order = np.lexsort((t["z"][tri], pix))
+    rank = np.empty(len(t["z"]), np.int64)
+    rank[np.argsort(t["z"], kind="stable")] = np.arange(len(t["z"]))
+    order = np.argsort(pix * len(rank) + rank[tri])
     pix, tri = pix[order], tri[order]
     count = np.bincount(pix, minlength=npix)
     full = count > max_list

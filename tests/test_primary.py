@@ -43,12 +43,14 @@ def _both(acc: Accel, o: wp.vec3, d: wp.array(dtype=wp.vec3), span: wp.array(dty
         sa = s1[k]
         tb = t2[k]
         sb = s2[k]
-        if ta == NOT_TRACED:  # an incoherent packet: both hand each ray to the single-ray walk
-            h, t3, _j3, s3, _u3, _v3 = closest_hit_slot(acc, o, d[i], 1.0e30, -1)
+        # an incoherent packet: each ray goes to the single-ray walk, as in the renderer
+        h, t3, _j3, s3, _u3, _v3 = closest_hit_slot(acc, o, d[i], 1.0e30, -1)
+        if ta == NOT_TRACED:
             ta = wp.where(h, t3, -1.0)
             sa = wp.where(h, s3, -1)
-            tb = ta
-            sb = sa
+        if tb == NOT_TRACED:
+            tb = wp.where(h, t3, -1.0)
+            sb = wp.where(h, s3, -1)
         t_list[i] = ta
         s_list[i] = wp.where(ta >= 0.0, sa, -1)
         t_bvh[i] = tb

@@ -840,27 +840,17 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
     kx = r0.kx
     ky = r0.ky
     kz = r0.kz
-    ix8 = _inv8(dx)
-    iy8 = _inv8(dy)
-    iz8 = _inv8(dz)
     dkx = wp.where(kx == 0, dx, wp.where(kx == 1, dy, dz))
     dky = wp.where(ky == 0, dx, wp.where(ky == 1, dy, dz))
     dkz = wp.where(kz == 0, dx, wp.where(kz == 1, dy, dz))
     sx8 = wp.cw_div(dkx, dkz)
     sy8 = wp.cw_div(dky, dkz)
     sz8 = wp.cw_div(_vecp(1.0), dkz)
-    imin = r0.inv
-    imax = r0.inv
+    # the lanes' triangle tests are the single rays' if they share lane 0's axes: the same
+    # longest axis, of the same sign
     coherent = bool(True)
     for k in range(wp.static(PACKET)):
-        inv_k = wp.vec3(ix8[k], iy8[k], iz8[k])
-        imin = wp.min(imin, inv_k)
-        imax = wp.max(imax, inv_k)
-        if _longest_axis(wp.vec3(dx[k], dy[k], dz[k])) != kz:
-            coherent = False
-    pos = wp.vec3i(wp.where(r0.inv[0] >= 0.0, 1, 0), wp.where(r0.inv[1] >= 0.0, 1, 0), wp.where(r0.inv[2] >= 0.0, 1, 0))
-    for a in range(3):
-        if (imin[a] < 0.0) != (imax[a] < 0.0):
+        if _longest_axis(wp.vec3(dx[k], dy[k], dz[k])) != kz or (dkz[k] < 0.0) != (dkz[0] < 0.0):
             coherent = False
     best = _vecp()
     for k in range(wp.static(PACKET)):
@@ -869,6 +859,24 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
     b_slot = _vecpi(-1)
     b_u = _vecp()
     b_v = _vecp()
+    imin = r0.inv
+    imax = r0.inv
+    ix8 = _vecp()
+    iy8 = _vecp()
+    iz8 = _vecp()
+    if count < 0 and coherent:
+        # the BVH walk's box test bounds the lanes' reciprocal directions: of one sign per axis
+        ix8 = _inv8(dx)
+        iy8 = _inv8(dy)
+        iz8 = _inv8(dz)
+        for k in range(wp.static(PACKET)):
+            inv_k = wp.vec3(ix8[k], iy8[k], iz8[k])
+            imin = wp.min(imin, inv_k)
+            imax = wp.max(imax, inv_k)
+        for a in range(3):
+            if (imin[a] < 0.0) != (imax[a] < 0.0):
+                coherent = False
+    pos = wp.vec3i(wp.where(r0.inv[0] >= 0.0, 1, 0), wp.where(r0.inv[1] >= 0.0, 1, 0), wp.where(r0.inv[2] >= 0.0, 1, 0))
     if coherent and count >= 0:
         lst = wp.array(ptr=cand, shape=(first + count,), dtype=Cand)
         for c in range(first, first + count):

@@ -9,9 +9,10 @@ camera packets' cost by what their rays hit.
    ns per sample per core (wall time x cores / samples) of each, and their ratio. Depth 1 is the
    camera ray and its hit, depth 2 adds one vertex (light sample, shadow ray, BSDF sample and
    bounce ray). Needs Mitsuba 3 (``pip install -e '.[bench]'``) and a libLLVM >= 16.
-2. The camera rays of ``bench_raycast.py`` (PACKET jittered rays per pixel, as the renderer
-   traces them) split into packets whose rays all miss, all hit the ground or all hit a sphere;
-   prints ns per ray of ``closest_hit_packet`` on one thread for each (median of 5 runs).
+2. The camera rays of ``bench_raycast.py`` (PACKET rays per pixel, as the renderer traces them)
+   split into packets whose rays all miss, all hit the ground or all hit a sphere; prints ns per
+   ray of ``closest_hit_packet`` on one thread for each, walking the BVH and testing the pixel's
+   list of triangles (``wpt.primary``), alternated, median of 5 runs.
 """
 
 from __future__ import annotations
@@ -24,6 +25,10 @@ import tempfile
 import time
 
 import numpy as np
+import warp as wp
+
+from wpt import _warp
+from wpt.traverse import PACKET, Accel, Cand, closest_hit_packet, packet_of
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
@@ -31,7 +36,6 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 def depth_table(ndf: str, depths, spp: int, rounds: int, threads: int = 2):
     import mitsuba_ladder as ML
 
-    from wpt import _warp
     from wpt import scene as S
     from wpt.render import Renderer
 
@@ -68,33 +72,66 @@ def depth_table(ndf: str, depths, spp: int, rounds: int, threads: int = 2):
         print(f"{md:>9}  {m_ns:>12.0f}  {w_ns:>8.0f}  {m_ns / w_ns:>16.2f}x", flush=True)
 
 
+@wp.kernel(enable_backward=False)
+def _packets(acc: Accel, o: wp.vec3, d: wp.array(dtype=wp.vec3), pixel: wp.array(dtype=int),
+             span: wp.array(dtype=wp.vec2i), cand: wp.uint64, lists: int, tt: wp.array(dtype=float)):
+    """One packet per thread: the renderer's camera-ray query, against the pixel's list of
+    triangles (``lists``) or by the BVH walk."""
+    g = wp.tid()
+    dx, dy, dz = packet_of(d, g)
+    sp = span[pixel[g]]
+    if lists == 0:
+        sp = wp.vec2i(0, -1)
+    t, _j, _s, _u, _v = closest_hit_packet(acc, o, dx, dy, dz, PACKET, cand, sp[0], sp[1])
+    for k in range(PACKET):
+        tt[g * PACKET + k] = t[k]
+
+
 def packet_table(runs: int = 5):
     import bench_raycast as B
-    import warp as wp
 
-    from wpt import _warp
     from wpt.accel import build_cached
+    from wpt.geometry import camera_basis
+    from wpt.primary import pixel_lists_cached
 
     _warp.init()
     scene, meshes = B.ladder_geometry()
-    acc = build_cached(meshes).upload("cpu")
-    data, _, _ = B.batches(scene, meshes, 1 << 19, np.random.default_rng(1234))
+    acc_data = build_cached(meshes)
+    acc = acc_data.upload("cpu")
+    n_rays = 1 << 19
+    data, _, _ = B.batches(scene, meshes, n_rays, np.random.default_rng(1234))
     o, d, _ = data["camera8"]
     n = len(o)
     outs = [wp.zeros(n, dtype=int), wp.zeros(n, dtype=float)]
     B.cast(B.wpt_packet, acc, o, d, None, 1, outs, n // B.PACKET)
     face = outs[0].numpy()
+    cam = scene.camera
+    pl = pixel_lists_cached(acc_data, *camera_basis(cam), cam.width, cam.height)
+    span = wp.array(pl.span, dtype=wp.vec2i)
+    cand = wp.array(pl.cand.view(Cand.numpy_dtype()), dtype=Cand)
+    pixel = B.camera8_pixels(n_rays, cam.width, cam.height)
     n_sphere = sum(len(m[1]) for m in meshes[:-1])  # the last object is the ground
     what = np.where(face < 0, 0, np.where(face >= n_sphere, 1, 2)).reshape(-1, B.PACKET)
     pure = np.all(what == what[:, :1], axis=1)
-    print(f"camera packets ({B.PACKET} rays from one pixel; {np.mean(~pure):.1%} of them mixed, left out), one thread:")
+    print(f"camera packets ({B.PACKET} rays from one pixel; {np.mean(~pure):.1%} of them mixed, left out), one thread,")
+    print("ns per ray walking the BVH / testing the pixel's list of triangles (wpt.primary):")
     for c, name in enumerate(("miss", "ground", "sphere")):
         sel = np.flatnonzero(pure & (what[:, 0] == c))
         idx = (sel[:, None] * B.PACKET + np.arange(B.PACKET)).ravel()
-        oo, dd = np.ascontiguousarray(o[idx]), np.ascontiguousarray(d[idx])
-        res = [wp.zeros(len(oo), dtype=int), wp.zeros(len(oo), dtype=float)]
-        ts = [B.cast(B.wpt_packet, acc, oo, dd, None, 1, res, len(oo) // B.PACKET) for _ in range(runs)]
-        print(f"  all {name:6s}: {np.mean(pure & (what[:, 0] == c)):5.1%} of packets, {np.median(ts) / len(oo) * 1e9:6.1f} ns per ray")
+        dd = wp.array(np.ascontiguousarray(d[idx]), dtype=wp.vec3)
+        px = wp.array(pixel[sel].astype(np.int32), dtype=int)
+        tt = wp.zeros(len(idx), dtype=float)
+        ts = {0: [], 1: []}
+        for _ in range(runs):
+            for lists in (0, 1):
+                t0 = time.perf_counter()
+                wp.launch(_packets, dim=len(sel), inputs=[acc, wp.vec3(*o[0]), dd, px, span, wp.uint64(cand.ptr), lists, tt])
+                wp.synchronize()
+                ts[lists].append(time.perf_counter() - t0)
+        bvh, lst = (np.median(ts[k]) / len(idx) * 1e9 for k in (0, 1))
+        listed = np.mean(pl.span[pixel[sel], 1].clip(0))
+        print(f"  all {name:6s}: {np.mean(pure & (what[:, 0] == c)):5.1%} of packets, BVH {bvh:6.1f}, lists {lst:6.1f} "
+              f"({bvh / lst:.2f}x; {listed:.1f} triangles listed per pixel)")
 
 
 def main():

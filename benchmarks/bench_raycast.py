@@ -37,7 +37,8 @@ from wpt import _warp
 from wpt import scene as S
 from wpt.accel import build_cached
 from wpt.geometry import camera_rays
-from wpt.traverse import NOT_TRACED, PACKET, Accel, _vecp, any_hit, closest_hit, closest_hit_packet, insts_of, tris_of
+from wpt.traverse import (NOT_TRACED, PACKET, Accel, any_hit, closest_hit, closest_hit_packet, insts_of, packet_of,
+                          tris_of)
 
 
 @wp.kernel(enable_backward=False)
@@ -54,14 +55,7 @@ def wpt_packet(acc: Accel, o: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp.vec3
                face: wp.array(dtype=int), tt: wp.array(dtype=float)):
     """Packets of PACKET consecutive rays (one pixel's samples; all from o[0], the camera)."""
     g = wp.tid() + off // PACKET
-    dx = _vecp()
-    dy = _vecp()
-    dz = _vecp()
-    for k in range(PACKET):
-        v = d[g * PACKET + k]
-        dx[k] = v[0]
-        dy[k] = v[1]
-        dz[k] = v[2]
+    dx, dy, dz = packet_of(d, g)
     t, j, s, u, vv = closest_hit_packet(acc, o[0], dx, dy, dz, PACKET, wp.uint64(0), 0, -1)  # the BVH walk
     for k in range(PACKET):
         i = g * PACKET + k
@@ -105,6 +99,12 @@ def ladder_geometry():
     return scene, meshes
 
 
+def camera8_pixels(n, width, height):
+    """The pixels (row-major indices) whose first PACKET samples make the ``camera8`` batch of
+    :func:`batches` with n rays: spread evenly over the image."""
+    return np.linspace(0, width * height - 1, max(1, min(n, width * height * 16) // PACKET)).astype(np.int64)
+
+
 def batches(scene, meshes, n, rng):
     V = np.concatenate([m[0] for m in meshes])
     offs = np.cumsum([0] + [len(m[0]) for m in meshes])[:-1]
@@ -117,7 +117,7 @@ def batches(scene, meshes, n, rng):
     cam_o = np.broadcast_to(o, cam.shape)
     # the same as packets: PACKET samples of each of n / PACKET pixels spread over the image
     pix = d.reshape(-1, 16, 3)
-    pick = np.linspace(0, len(pix) - 1, max(1, min(n, len(cam)) // PACKET)).astype(np.int64)
+    pick = camera8_pixels(n, scene.camera.width, scene.camera.height)
     cam8 = pix[pick][:, :PACKET].reshape(-1, 3)
     # surface points on the spheres, offset along the face normal
     fi = rng.integers(0, sphere_faces, n)

@@ -18,7 +18,7 @@ from test_traverse import _convex_meshes, _scene
 from wpt import _warp
 from wpt.accel import build
 from wpt.primary import MAX_LIST, pixel_lists, pixel_lists_cached
-from wpt.traverse import NOT_TRACED, PACKET, Accel, Cand, _vecp, closest_hit_packet, closest_hit_slot
+from wpt.traverse import NOT_TRACED, PACKET, Accel, Cand, closest_hit_packet, closest_hit_slot, packet_of
 
 
 @wp.kernel(enable_backward=False)
@@ -26,14 +26,7 @@ def _both(acc: Accel, o: wp.vec3, d: wp.array(dtype=wp.vec3), span: wp.array(dty
           t_list: wp.array(dtype=float), s_list: wp.array(dtype=int), t_bvh: wp.array(dtype=float),
           s_bvh: wp.array(dtype=int)):
     p = wp.tid()
-    dx = _vecp()
-    dy = _vecp()
-    dz = _vecp()
-    for k in range(PACKET):
-        v = d[p * PACKET + k]
-        dx[k] = v[0]
-        dy[k] = v[1]
-        dz[k] = v[2]
+    dx, dy, dz = packet_of(d, p)
     sp = span[p]
     t1, _j1, s1, _u1, _v1 = closest_hit_packet(acc, o, dx, dy, dz, PACKET, cand, sp[0], sp[1])
     t2, _j2, s2, _u2, _v2 = closest_hit_packet(acc, o, dx, dy, dz, PACKET, cand, 0, -1)
@@ -187,3 +180,16 @@ def test_render_is_the_same_with_and_without_lists(tiny_ladder, monkeypatch):
         r.add_samples(0, tiny_ladder.spp)
         images.append(r.accum.numpy())
     assert np.array_equal(images[0], images[1])
+
+
+def test_lists_built_in_bands_are_the_same(convex_scene, monkeypatch):
+    """A large image's (triangle, pixel) pairs are examined a band of rows at a time; the
+    bands change nothing."""
+    from wpt import primary
+
+    _, acc_data = convex_scene
+    cam = _camera(*CAMERAS["close"])
+    ref = pixel_lists(acc_data, *cam, 64, 40)
+    monkeypatch.setattr(primary, "BAND_PAIRS", 500)
+    got = pixel_lists(acc_data, *cam, 64, 40)
+    assert np.array_equal(got.span, ref.span) and np.array_equal(got.cand, ref.cand)

@@ -20,8 +20,8 @@ from wpt import _warp
 from wpt.accel import (CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, bounding_balls, build, build_cached, convexity,
                        cube_cell, cube_cell_centers, surface_walk_data)
 from wpt.traverse import (BALL_CROSSES, BALL_MISS, NOT_TRACED, PACKET, WALK_HIT, Accel, _ball_test, _cube_cell,
-                          _leaves_convex, _surface_walk, _vecp, _walk_start, any_hit, any_hit_skip, closest_hit,
-                          closest_hit_packet, closest_hit_slot, insts_of, make_ray, skip_after)
+                          _leaves_convex, _surface_walk, _walk_start, any_hit, any_hit_skip, closest_hit,
+                          closest_hit_packet, closest_hit_slot, insts_of, make_ray, packet_of, skip_after)
 
 
 @wp.kernel(enable_backward=False)
@@ -529,14 +529,7 @@ def _packet(acc: Accel, o: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp.vec3), 
             traced: wp.array(dtype=int)):
     g = wp.tid()
     traced[g] = 1
-    dx = _vecp()
-    dy = _vecp()
-    dz = _vecp()
-    for k in range(PACKET):
-        v = d[g * PACKET + k]
-        dx[k] = v[0]
-        dy[k] = v[1]
-        dz[k] = v[2]
+    dx, dy, dz = packet_of(d, g)
     tt, j, s, u, vv = closest_hit_packet(acc, o[g], dx, dy, dz, n[g], wp.uint64(0), 0, -1)
     for k in range(PACKET):
         tk = tt[k]

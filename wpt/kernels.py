@@ -16,8 +16,10 @@ Integrator (unidirectional path tracing, like Mitsuba 3's ``path``):
 - Russian roulette only after ``rr_depth`` bounces, q = min(max(throughput), 0.95);
 - surfaces are shaded two-sided (a back-face hit flips the normals); area lights emit on the
   side their winding faces, and do not reflect;
-- with wpt's BVH the camera rays of a pixel's pass are traced as one packet, and a ray leaving a
-  convex mesh skips that mesh (:mod:`wpt.traverse`); neither changes which surface a ray hits.
+- with wpt's BVH the camera rays of a pixel's pass are traced as one packet, against the
+  pixel's list of the triangles they can hit (:mod:`wpt.primary`; crowded pixels walk the BVH),
+  and a ray leaving a convex mesh skips that mesh (:mod:`wpt.traverse`); none of this changes
+  which surface a ray hits.
 The estimator is unbiased; a sample whose value is not finite is dropped and counted.
 """
 
@@ -60,7 +62,9 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
     ``own_accel`` casts rays with wpt's two-level BVH (:mod:`wpt.traverse`, faster on the CPU);
     otherwise with ``wp.mesh_query_ray`` on a ``wp.Mesh`` (Warp's GPU BVH on CUDA). With
     ``packets`` (and ``own_accel``) the camera rays of a pixel's pass are traced as one packet
-    (:func:`wpt.traverse.closest_hit_packet`); the hits are the single rays' either way.
+    (:func:`wpt.traverse.closest_hit_packet`), against the pixel's list (``pix_span`` into the
+    :class:`wpt.traverse.Cand` records at ``pix_cand``; span count -1: walk the BVH); the hits
+    are the single rays' either way.
     """
     fns = make_bsdf(ndfs, kinds)
     lambda_o, eval_pdf_lo, sample_lo = fns.lambda_o, fns.eval_pdf_lo, fns.sample_lo

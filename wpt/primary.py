@@ -30,6 +30,8 @@ from wpt.accel import CONVEX_IN, CONVEX_OUT
 MAX_LIST = 24
 #: the pixel boxes' margin beyond the projected triangle (pixels), besides the rounding bound
 PAD_PX = 0.05
+#: (triangle, pixel) pairs examined at a time (memory: about 100 bytes each)
+BAND_PAIRS = 2_000_000
 #: the view pyramid's margin beyond the image (pixels)
 EDGE_PX = 2.0
 #: the rounding bound's factor on the coordinates' magnitude: ~100x float32's epsilon, for the
@@ -104,13 +106,15 @@ def _kept(acc, j: int, a: np.ndarray, b: np.ndarray, c: np.ndarray, eye: np.ndar
     return seen | near[vid].any(axis=1)
 
 
-def _cover_depth(acc, eye, fw, rt, upv, tx, ty, width, height, t, tri, pix) -> np.ndarray:
+def _cover_depth(acc, eye, fw, rt, upv, tx, ty, width, height, t, tri, pix, base: int, n: int) -> np.ndarray:
     """Per pixel, a depth beyond which nothing is seen (inf: none): where every ray through the
     pixel (its corners widened by PAD_PX; the inner ball's image is convex) passes through the
     inner ball of a closed convex mesh the eye is outside of, each ray crosses the mesh's
     surface, on one of the mesh's triangles in the pixel's list, so at no more than the
-    greatest vertex depth of those triangles."""
-    cover = np.full(width * height, np.inf)
+    greatest vertex depth of those triangles. For the pixels base .. base + n - 1 (``pix``
+    holds global indices), indexed from base."""
+    cover = np.full(n, np.inf)
+    pix = pix - base
     inst = t["inst"][tri]
     for j in np.unique(inst):
         r_in = float(acc.inst_r_in[j])
@@ -120,10 +124,10 @@ def _cover_depth(acc, eye, fw, rt, upv, tx, ty, width, height, t, tri, pix) -> n
                 np.linalg.norm(oc) <= float(acc.inst_ball[j, 3]) * 1.001:
             continue
         mine = inst == j
-        deep = np.full(width * height, -np.inf)
+        deep = np.full(n, -np.inf)
         np.maximum.at(deep, pix[mine], t["zmax"][tri[mine]])
         px = np.flatnonzero(np.isfinite(deep))
-        qx, qy = (px % width).astype(np.float64), (px // width).astype(np.float64)
+        qx, qy = ((px + base) % width).astype(np.float64), ((px + base) // width).astype(np.float64)
         inside = np.ones(len(px), bool)
         for cx in (qx - PAD_PX, qx + 1 + PAD_PX):
             for cy in (qy - PAD_PX, qy + 1 + PAD_PX):
@@ -156,6 +160,38 @@ def _plane_depth(t, tri, pix, tx, ty, width, height) -> np.ndarray:
     ahead = (lam > 0).all(axis=0) & np.isfinite(lam).all(axis=0)
     behind = (lam < 0).all(axis=0)
     return np.where(ahead, np.maximum(lam.min(axis=0) * (1 - Z_REL), t["z"][tri]), np.where(behind, np.inf, t["z"][tri]))
+
+
+def _band(acc, eye, fw, rt, upv, tx, ty, width, height, t, x0, x1, y0, y1, r0: int, r1: int):
+    """(triangle, pixel) of every listed pair in the rows r0 .. r1 - 1 (the triangles' boxes
+    clipped to them: y0, y1)."""
+    on = np.flatnonzero(y0 <= y1)
+    x0, x1, y0, y1 = x0[on], x1[on], y0[on], y1[on]
+    nx, ny = x1 - x0 + 1, y1 - y0 + 1
+    cnt = nx * ny
+    # every (triangle, pixel of its box) pair
+    tri = np.repeat(np.arange(len(cnt)), cnt)
+    k = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    qx, qy = x0[tri] + k % nx[tri], y0[tri] + k // nx[tri]
+    tri = on[tri]
+    # drop the pairs whose pixel (widened by the pad) lies beyond an edge of the triangle (at
+    # the box corner farthest inside, the edge's line lies more than the pad away)
+    pad = t["pad"][tri]
+    far = np.zeros(len(tri), bool)
+    for i in range(3):
+        g0, g1, g2 = (t["g"][tri, i, q] for q in range(3))
+        far |= g0 + g1 * (qx + (g1 > 0)) + g2 * (qy + (g2 > 0)) < -pad
+    tri, pix = tri[~far], (qy * width + qx)[~far]
+    # drop what lies behind a closed convex mesh that covers the whole pixel
+    base = r0 * width
+    cover = _cover_depth(acc, eye, fw, rt, upv, tx, ty, width, height, t, tri, pix, base, (r1 - r0) * width)
+    cov = cover[pix - base]
+    drop = t["z"][tri] > cov
+    # a triangle in the pixel has a point no deeper than its deepest vertex: only those that
+    # reach beyond the cover may lie wholly behind it there
+    maybe = np.flatnonzero(~drop & (t["zmax"][tri] > cov))
+    drop[maybe] = _plane_depth(t, tri[maybe], pix[maybe], tx, ty, width, height) > cov[maybe]
+    return tri[~drop], pix[~drop]
 
 
 def pixel_lists(acc, origin, fwd, right, up, tan_half_x: float, width: int, height: int,
@@ -240,29 +276,13 @@ def pixel_lists(acc, origin, fwd, right, up, tan_half_x: float, width: int, heig
         return PixelLists(np.tile(np.array([0, 0], np.int32), (npix, 1)), np.zeros(0, CAND_DTYPE), 0)
     t = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     x0, x1, y0, y1 = (t[k].astype(np.int64) for k in ("x0", "x1", "y0", "y1"))
-    nx, ny = x1 - x0 + 1, y1 - y0 + 1
-    cnt = nx * ny
-    # every (triangle, pixel of its box) pair
-    tri = np.repeat(np.arange(len(cnt)), cnt)
-    k = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-    qx, qy = x0[tri] + k % nx[tri], y0[tri] + k // nx[tri]
-    # drop the pairs whose pixel (widened by the pad) lies beyond an edge of the triangle (at
-    # the box corner farthest inside, the edge's line lies more than the pad away)
-    pad = t["pad"][tri]
-    far = np.zeros(len(tri), bool)
-    for i in range(3):
-        g0, g1, g2 = (t["g"][tri, i, q] for q in range(3))
-        far |= g0 + g1 * (qx + (g1 > 0)) + g2 * (qy + (g2 > 0)) < -pad
-    tri, pix = tri[~far], (qy * width + qx)[~far]
-    # drop what lies behind a closed convex mesh that covers the whole pixel
-    cover = _cover_depth(acc, eye, fw, rt, upv, tx, ty, width, height, t, tri, pix)
-    cov = cover[pix]
-    drop = t["z"][tri] > cov
-    # a triangle in the pixel has a point no deeper than its deepest vertex: only those that
-    # reach beyond the cover may lie wholly behind it there
-    maybe = np.flatnonzero(~drop & (t["zmax"][tri] > cov))
-    drop[maybe] = _plane_depth(t, tri[maybe], pix[maybe], tx, ty, width, height) > cov[maybe]
-    tri, pix = tri[~drop], pix[~drop]
+    # in bands of rows, so that the (triangle, pixel) pairs of a large image fit in memory
+    per_row = max(1.0, float(np.sum((x1 - x0 + 1) * (y1 - y0 + 1))) / height)
+    rows = max(1, int(BAND_PAIRS / per_row))
+    found = [_band(acc, eye, fw, rt, upv, tx, ty, width, height, t, x0, x1, np.maximum(y0, b), np.minimum(y1, b + rows - 1),
+                   b, min(b + rows, height)) for b in range(0, height, rows)]
+    tri = np.concatenate([f[0] for f in found])
+    pix = np.concatenate([f[1] for f in found])
     # per pixel, nearest first (by the least depth of the triangle's visible part)
     rank = np.empty(len(t["z"]), np.int64)
     rank[np.argsort(t["z"], kind="stable")] = np.arange(len(t["z"]))

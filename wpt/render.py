@@ -14,7 +14,6 @@ Progressive use (convergence studies)::
 
 from __future__ import annotations
 
-import math
 import os
 import sys
 import threading
@@ -101,16 +100,14 @@ def get_kernel(config, own_accel: bool = True):
 
 
 def _camera(scene: SceneSpec):
+    """(origin, forward, right, up, tan(fov_x / 2)): wpt.geometry.camera_basis, checked."""
+    from wpt.geometry import camera_basis
+
     c = scene.camera
-    o = np.asarray(c.origin, float)
-    f = np.asarray(c.target, float) - o
-    f /= np.linalg.norm(f)
-    r = np.cross(f, np.asarray(c.up, float))
-    if np.linalg.norm(r) == 0:
+    f = np.asarray(c.target, float) - np.asarray(c.origin, float)
+    if np.linalg.norm(np.cross(f / np.linalg.norm(f), np.asarray(c.up, float))) == 0:
         raise WptError("camera 'up' is parallel to the viewing direction")
-    r /= np.linalg.norm(r)
-    u = np.cross(r, f)
-    return o, f, r, u, math.tan(math.radians(c.fov_deg) / 2)
+    return camera_basis(c)
 
 
 class Renderer:

@@ -7,7 +7,7 @@
 slot in the shared bottom level instead of the global face, ``closest_hit_slot`` and
 ``any_hit_skip`` leave out one instance (``skip_after`` names the convex mesh a ray leaves, see
 :func:`wpt.accel.convexity`), and ``closest_hit_packet`` traces up to :data:`PACKET` rays from
-one origin together.
+one origin together, by the BVH or against a list of triangles (:mod:`wpt.primary`).
 
 Traversal: the top-level BVH over instance boxes and each instance's bottom-level BVH (4-wide
 nodes, :class:`Node`) are walked nearest child first on one 64-entry stack of (node, entry
@@ -693,6 +693,21 @@ NOT_TRACED = -2.0
 _vecp = wp.types.vector(length=PACKET, dtype=wp.float32)
 _vecpd = wp.types.vector(length=PACKET, dtype=wp.float64)
 _vecpi = wp.types.vector(length=PACKET, dtype=wp.int32)
+
+
+@wp.func(inline=True)
+def packet_of(d: wp.array(dtype=wp.vec3), g: int):
+    """The directions d[g * PACKET .. g * PACKET + PACKET - 1] as the (dx, dy, dz) lane vectors
+    that :func:`closest_hit_packet` takes."""
+    dx = _vecp()
+    dy = _vecp()
+    dz = _vecp()
+    for k in range(wp.static(PACKET)):
+        v = d[g * PACKET + k]
+        dx[k] = v[0]
+        dy[k] = v[1]
+        dz[k] = v[2]
+    return dx, dy, dz
 
 
 @wp.func(inline=True)

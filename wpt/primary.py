@@ -1,23 +1,32 @@
 """Per-pixel lists of the triangles a pixel's camera rays can hit (built on the host in numpy).
 
 A pinhole camera's rays through pixel (px, py) all leave the eye inside the pixel's pyramid, so
-the nearest hit of every one of them is among the triangles whose projection onto the image
-overlaps the pixel. :func:`pixel_lists` projects every triangle of a :class:`wpt.accel.SceneAccel`
-(clipped to the image's view pyramid, widened by two pixels) and files it under each pixel its
-projected bounding box touches, widened by :data:`PAD_PX` plus a bound on float32 rounding; it
-leaves out the back faces of a closed convex mesh seen from outside its bounding ball, except
-those that share a vertex with a face that is front-facing or edge-on (the silhouette's ring),
-since the entry into a convex body is its nearest hit. The renderer then tests a pixel's camera
-rays against its list as one packet (:func:`wpt.traverse.closest_hit_packet`) instead of
-walking the BVH: the test per triangle and lane is the single ray's, so each lane gets the
-single ray's hit (exact ties between two triangles at one distance aside, which may resolve to
-the other one, as in a packet's BVH walk). Rasterizing primary visibility this way is the
-"visibility buffer" idea (Burns & Hunt 2013) done with the ray tracer's own triangle test.
+the nearest hit of every one of them is among the triangles whose image overlaps the pixel.
+:func:`pixel_lists` projects every triangle of a :class:`wpt.accel.SceneAccel` (clipped to the
+image's view pyramid, widened by :data:`EDGE_PX`, where it reaches behind the eye) and files it
+under each pixel of its image's bounding box whose square, widened by :data:`PAD_PX` plus a bound
+on float32 rounding, is not wholly beyond one of its edges (the planes through the eye and each
+edge are lines on the image). Left out, since they cannot be the nearest hit:
 
-A pixel whose list would exceed :data:`MAX_LIST` triangles (tiny far triangles, or geometry
-near the eye) gets count -1: its packet walks the BVH as before.
+- the back faces of a closed convex mesh seen from outside its bounding ball, except those that
+  share a vertex with a face that is front-facing or edge-on (the silhouette's ring): the
+  entry into a convex body is its nearest hit;
+- in a pixel whose four corner rays pass through such a mesh's inner ball (whose image is
+  convex, so every ray of the pixel does), every triangle whose plane lies deeper over the
+  whole pixel than the deepest vertex of the mesh's triangles listed there (the entry lies on
+  one of those).
+
+The renderer then tests a pixel's camera rays against its list as one packet
+(:func:`wpt.traverse.closest_hit_packet`) instead of walking the BVH: the test per triangle and
+lane is the single ray's, so each lane gets the single ray's hit (exact ties between two
+triangles at one distance aside, which may resolve to the other one, as in a packet's BVH
+walk). Rasterizing primary visibility this way is the "visibility buffer" idea (Burns & Hunt
+2013, "The Visibility Buffer: A Cache-Friendly Approach to Deferred Shading") done with the ray
+tracer's own triangle test.
+
+A pixel whose list would exceed :data:`MAX_LIST` triangles (a crowded silhouette, tiny far
+triangles, geometry near the eye) gets count -1: its packet walks the BVH as before.
 """
-
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -101,6 +101,8 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
         triangles in ``cand``, wpt.primary), or nothing (a wp.Mesh traces them one by one in
         the path loop)."""
         if wp.static(packets):
+            if span[1] == 0:  # an empty list: every ray of the pixel misses
+                return _vecp(-1.0), _vecpi(-1), _vecpi(-1), _vecp(), _vecp()
             return closest_hit_packet(acc, o, dx, dy, dz, n, cand, span[0], span[1])
         else:
             return _vecp(), _vecpi(), _vecpi(), _vecp(), _vecp()

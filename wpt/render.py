@@ -224,10 +224,11 @@ class Renderer:
         self.light_area = float(cdf[-1])
         self.light_cdf = wp.array(cdf.astype(np.float32), dtype=float, device=dev)
         self.cam = _camera(s)
-        span = np.tile(np.array([0, -1], np.int32), (1, 1))
+        # the camera packets' per-pixel triangle lists (wpt.primary); span count -1: walk the BVH
         from wpt.primary import CAND_DTYPE, pixel_lists_cached
         from wpt.traverse import Cand
 
+        span = np.array([[0, -1]], np.int32)
         cand = np.zeros(1, CAND_DTYPE)
         if self.accel == "wpt" and CAMERA_PACKETS and CAMERA_LISTS:
             self.pixel_lists = pl = pixel_lists_cached(self.accel_data, *self.cam, self.width, self.height)

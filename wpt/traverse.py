@@ -840,7 +840,7 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
     be one more copy of the single-ray code to compile).
 
     With ``count`` >= 0 a coherent packet tests only the triangles ``first .. first + count - 1``
-    of the (instance, slot) list at address ``cand`` (:class:`wp.vec2i` records) instead of
+    of the list of :class:`Cand` records at address ``cand`` instead of
     walking the BVH: :func:`wpt.primary.pixel_lists`, the triangles a pixel's camera rays can
     hit. ``count`` = -1: walk the BVH."""
     # lanes past n repeat lane 0, so that they do not widen the packet's bounds

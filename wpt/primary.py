@@ -94,18 +94,22 @@ def _vertex_ids(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     return np.unique(h.ravel(), return_inverse=True)[1].reshape(-1, 3)
 
 
+def _seen_from_outside(acc, j: int, eye: np.ndarray) -> bool:
+    """Whether instance j is a closed convex mesh (it has an inner ball) and the eye lies
+    outside its outer bounding ball."""
+    centre = acc.inst_ball[j, :3].astype(np.float64) + acc.inst_offset[j].astype(np.float64)
+    return (int(acc.inst_convex[j]) in (CONVEX_OUT, CONVEX_IN) and float(acc.inst_r_in[j]) > 0
+            and float(np.linalg.norm(eye - centre)) > float(acc.inst_ball[j, 3]) * 1.001)
+
+
 def _kept(acc, j: int, a: np.ndarray, b: np.ndarray, c: np.ndarray, eye: np.ndarray, vid: np.ndarray) -> np.ndarray:
     """Which of instance j's triangles (world space) a camera ray from ``eye`` can hit first:
     all, unless the mesh is closed and convex and the eye lies outside its bounding ball; then
     the faces that face the eye or are edge-on (cosine above -1e-3 toward it) and those that
     share a vertex with one of them."""
-    conv = int(acc.inst_convex[j])
-    ball = acc.inst_ball[j].astype(np.float64)
-    centre = ball[:3] + acc.inst_offset[j]
-    if conv not in (CONVEX_OUT, CONVEX_IN) or acc.inst_r_in[j] <= 0 or \
-            np.linalg.norm(eye - centre) <= ball[3] * 1.001:
+    if not _seen_from_outside(acc, j, eye):
         return np.ones(len(a), bool)
-    n = np.cross(b - a, c - a) * (1.0 if conv == CONVEX_OUT else -1.0)  # outward normal
+    n = np.cross(b - a, c - a) * (1.0 if acc.inst_convex[j] == CONVEX_OUT else -1.0)  # outward normal
     view = a - eye
     cosine = np.einsum("ij,ij->i", n, view) / np.maximum(np.linalg.norm(n, axis=1) * np.linalg.norm(view, axis=1),
                                                            1e-300)
@@ -126,12 +130,10 @@ def _cover_depth(acc, eye, fw, rt, upv, tx, ty, width, height, t, tri, pix, base
     pix = pix - base
     inst = t["inst"][tri]
     for j in np.unique(inst):
-        r_in = float(acc.inst_r_in[j])
-        centre = acc.inst_ball[j, :3].astype(np.float64) + acc.inst_offset[j].astype(np.float64)
-        oc = centre - eye
-        if r_in <= 0 or acc.inst_convex[j] not in (CONVEX_OUT, CONVEX_IN) or \
-                np.linalg.norm(oc) <= float(acc.inst_ball[j, 3]) * 1.001:
+        if not _seen_from_outside(acc, j, eye):
             continue
+        r_in = float(acc.inst_r_in[j])
+        oc = acc.inst_ball[j, :3].astype(np.float64) + acc.inst_offset[j].astype(np.float64) - eye
         mine = inst == j
         deep = np.full(n, -np.inf)
         np.maximum.at(deep, pix[mine], t["zmax"][tri[mine]])

@@ -311,20 +311,17 @@ def pixel_lists(acc, origin, fwd, right, up, tan_half_x: float, width: int, heig
     return PixelLists(span, cand, int(full.sum()))
 
 
-#: bump when pixel_lists changes what it returns for the same input (the disk cache's key)
-LISTS_VERSION = 1
-
-
 def pixel_lists_cached(acc, origin, fwd, right, up, tan_half_x: float, width: int, height: int) -> PixelLists:
     """:func:`pixel_lists`, memoized in wpt's disk cache (:mod:`wpt._cache`) by the camera as
-    the kernel gets it (float32), the image size and the scene's triangles and instances:
+    the kernel gets it (float32), the image size, the scene's triangles and instances and the
+    package's sources (:func:`wpt._warp.source_digest`, so an edited build is rebuilt):
     building the default ladder's lists takes about half a second, loading them milliseconds."""
-    from wpt import _cache
+    from wpt import _cache, _warp
 
     cam = np.asarray([*origin, *fwd, *right, *up, tan_half_x], np.float32)
     parts = [np.ascontiguousarray(x) for x in (acc.tri_a, acc.tri_b, acc.tri_c, acc.inst_tri0, acc.inst_offset,
                                                acc.inst_convex, acc.inst_ball, acc.inst_r_in)]
-    key = _cache.key("pixel-lists", LISTS_VERSION, MAX_LIST, PAD_PX, EDGE_PX, ROUND_REL, Z_REL, cam, width, height, *parts)
+    key = _cache.key("pixel-lists", _warp.source_digest(), cam, width, height, *parts)
 
     def make():
         pl = pixel_lists(acc, origin, fwd, right, up, tan_half_x, width, height)

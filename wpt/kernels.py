@@ -99,10 +99,8 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
     def camera_hits(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, n: int, span: wp.vec2i, cand: wp.uint64):
         """The primary hits of a pixel's pass (wpt's BVH; ``span``: the pixel's list of
         triangles in ``cand``, wpt.primary), or nothing (a wp.Mesh traces them one by one in
-        the path loop)."""
+        the path loop). The path kernel settles an empty list (the sky) before it comes here."""
         if wp.static(packets):
-            if span[1] == 0:  # an empty list: every ray of the pixel misses
-                return _vecp(-1.0), _vecpi(-1), _vecpi(-1), _vecp(), _vecp()
             return closest_hit_packet(acc, o, dx, dy, dz, n, cand, span[0], span[1])
         else:
             return _vecp(), _vecpi(), _vecpi(), _vecp(), _vecp()
@@ -183,6 +181,17 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
             span = pix_span[pix]
         for g in range(s_begin, s_end, PACKET):
             n_g = wp.min(PACKET, s_end - g)
+            if wp.static(packets):
+                if span[1] == 0:
+                    # an empty list: every camera ray of the pixel misses, so each sample's
+                    # radiance is the environment's (beta 1, MIS weight 1), the same sums as
+                    # the path loop's, with no random numbers drawn (each sample has its own)
+                    for k in range(n_g):
+                        if wp.static(has_env):
+                            sum_l += env
+                            sum_l2 += wp.cw_mul(env, env)
+                        n_rays += wp.int64(1)
+                    continue
             # the camera rays of up to PACKET samples, through uniform points of the pixel (box
             # filter), traced together (wpt's BVH: closest_hit_packet); each sample's random
             # stream continues from its saved state

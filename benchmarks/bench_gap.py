@@ -1,12 +1,13 @@
 """Where wpt's gap to Mitsuba 3 lies on the default ladder: cost per sample by path depth, and the
 camera packets' cost by what their rays hit.
 
-    python benchmarks/bench_gap.py [--depths 1,2,8] [--spp 16] [--rounds 4] [--ndf ggx]
+    python benchmarks/bench_gap.py [--depths 1,2,8] [--spp 16] [--rounds 4] [--ndf ggx] [--threads 2]
 
-1. For each max depth, the default ladder (1152 x 256) rendered by wpt (its ``Renderer``, 2
-   threads) and by Mitsuba 3 ``llvm_ad_rgb`` (the scene of ``mitsuba_ladder.py`` with that max
-   depth), alternated in one process, ``--rounds`` times ``--spp`` samples each; prints the median
-   ns per sample per core (wall time x cores / samples) of each, and their ratio. Depth 1 is the
+1. For each max depth, the default ladder (1152 x 256) rendered by wpt (its ``Renderer``,
+   ``--threads`` threads) and by Mitsuba 3 ``llvm_ad_rgb`` (the scene of ``mitsuba_ladder.py`` with
+   that max depth, Dr.Jit's thread pool set to ``--threads``), alternated in one process,
+   ``--rounds`` times ``--spp`` samples each; prints the median ns per sample per core (wall time
+   x threads / samples) of each, their ratio, and the median (range) of the per-round ratios. Depth 1 is the
    camera ray and its hit, depth 2 adds one vertex (light sample, shadow ray, BSDF sample and
    bounce ray). Needs Mitsuba 3 (``pip install -e '.[bench]'``) and a libLLVM >= 16.
 2. The camera rays of ``bench_raycast.py`` (PACKET rays per pixel, as the renderer traces them)
@@ -43,12 +44,15 @@ def depth_table(ndf: str, depths, spp: int, rounds: int, threads: int = 2):
     import mitsuba as mi
 
     mi.set_variant("llvm_ad_rgb")
+    import drjit as dr
+
+    dr.set_thread_count(threads)  # Dr.Jit's pool, for the same cores as wpt's chunks
     _warp.init()
     orig = S.default_ladder
     w, h = 1152, 256
     n = w * h * spp
     print(f"ns per sample per core ({threads} threads, {ndf}, {w}x{h}, {rounds} alternated rounds of {spp} spp):")
-    print(f"{'max depth':>9}  {'Mitsuba llvm':>12}  {'wpt':>8}  {'wpt/Mitsuba speed':>17}")
+    print(f"{'max depth':>9}  {'Mitsuba llvm':>12}  {'wpt':>8}  {'wpt/Mitsuba speed':>17}  {'per-round ratios':>16}")
     for md in depths:
         S.default_ladder = lambda *a, md=md, **k: dataclasses.replace(orig(*a, **k), max_depth=md)
         try:
@@ -69,7 +73,9 @@ def depth_table(ndf: str, depths, spp: int, rounds: int, threads: int = 2):
             r.add_samples(spp * (k + 1), spp * (k + 2))
             tw.append(time.perf_counter() - t0)
         m_ns, w_ns = (np.median(t) / n * threads * 1e9 for t in (tm, tw))
-        print(f"{md:>9}  {m_ns:>12.0f}  {w_ns:>8.0f}  {m_ns / w_ns:>16.2f}x", flush=True)
+        pairs = np.array(tm) / np.array(tw)
+        print(f"{md:>9}  {m_ns:>12.0f}  {w_ns:>8.0f}  {m_ns / w_ns:>16.2f}x  {np.median(pairs):.2f}x "
+              f"({pairs.min():.2f}-{pairs.max():.2f})", flush=True)
 
 
 @wp.kernel(enable_backward=False)
@@ -140,10 +146,11 @@ def main():
     ap.add_argument("--spp", type=int, default=16, help="Samples per pixel of each timed render.")
     ap.add_argument("--rounds", type=int, default=4, help="Alternated rounds per depth (median).")
     ap.add_argument("--ndf", default="ggx", choices=("ggx", "beckmann"))
+    ap.add_argument("--threads", type=int, default=2, help="Threads of both renderers (Dr.Jit's pool and wpt's).")
     ap.add_argument("--no-mitsuba", dest="mitsuba", action="store_false", help="Only the packet table.")
     args = ap.parse_args()
     if args.mitsuba:
-        depth_table(args.ndf, [int(x) for x in args.depths.split(",")], args.spp, args.rounds)
+        depth_table(args.ndf, [int(x) for x in args.depths.split(",")], args.spp, args.rounds, args.threads)
     packet_table()
 
 

@@ -1,6 +1,9 @@
-"""A small on-disk cache for derived arrays (icosphere meshes, BVHs): $WPT_CACHE_DIR, else
-~/.cache/wpt. Entries are .npz files named by a hash of everything they derive from; a cache
-that cannot be read or written only costs a rebuild."""
+"""A small on-disk cache for derived arrays (icosphere meshes, BVHs, pixel lists):
+$WPT_CACHE_DIR, else ~/.cache/wpt. Entries are .npz files named by a hash of everything they
+derive from; a cache that cannot be read or written only costs a rebuild. Each kind (folder)
+holds at most ``$WPT_CACHE_MAX_MB`` megabytes (default 512): storing an entry removes the
+least recently used ones beyond that (a load marks an entry used), so that a sweep over many
+cameras or an upgraded package (whose sources are part of some keys) cannot fill the disk."""
 
 from __future__ import annotations
 
@@ -9,6 +12,25 @@ import os
 from pathlib import Path
 
 import numpy as np
+
+from wpt.errors import WptError
+
+#: bytes each kind of entry may hold on disk; None: ``$WPT_CACHE_MAX_MB`` megabytes, default 512
+MAX_BYTES: int | None = None
+
+
+def max_bytes() -> int:
+    """The byte budget of each kind (:data:`MAX_BYTES`, else ``$WPT_CACHE_MAX_MB``)."""
+    if MAX_BYTES is not None:
+        return MAX_BYTES
+    raw = os.environ.get("WPT_CACHE_MAX_MB", "512")
+    try:
+        mb = float(raw)
+    except ValueError:
+        mb = float("nan")
+    if not mb >= 0.0 or mb == float("inf"):
+        raise WptError(f"WPT_CACHE_MAX_MB must be a number of megabytes >= 0, got {raw!r}")
+    return int(mb * 2**20)
 
 
 def cache_dir() -> Path:
@@ -26,10 +48,16 @@ def key(*parts) -> str:
 
 def load_or_build(kind: str, digest: str, build):
     """The dict of arrays stored under (kind, digest), or ``build()``'s dict, stored for next time."""
+    limit = max_bytes()  # a bad $WPT_CACHE_MAX_MB is reported whether or not this stores
     path = cache_dir() / kind / f"{digest}.npz"
     try:
         with np.load(path) as z:
-            return {k: z[k] for k in z.files}
+            arrays = {k: z[k] for k in z.files}
+        try:
+            os.utime(path)  # used now: the last to go when the kind is pruned
+        except OSError:
+            pass
+        return arrays
     except (OSError, ValueError, KeyError):
         pass
     arrays = build()
@@ -38,6 +66,35 @@ def load_or_build(kind: str, digest: str, build):
         tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
         np.savez(tmp, **arrays)
         os.replace(tmp, path)
+        prune(path.parent, keep=path, limit=limit)
     except OSError:
         pass
     return arrays
+
+
+def prune(folder: Path, keep: Path | None = None, limit: int | None = None) -> None:
+    """Remove the least recently used entries of ``folder`` until it holds at most ``limit``
+    bytes (default :func:`max_bytes`); ``keep`` (the entry just stored) stays even if it alone is
+    larger. Entries another process removes meanwhile are skipped."""
+    if limit is None:
+        limit = max_bytes()
+    entries = []
+    for p in folder.glob("*.npz"):
+        if p.name.startswith("."):
+            continue  # another process's entry being written
+        try:
+            st = p.stat()
+        except OSError:
+            continue
+        entries.append((st.st_mtime, st.st_size, p))
+    total = sum(e[1] for e in entries)
+    for _, size, p in sorted(entries, key=lambda e: e[0]):
+        if total <= limit:
+            break
+        if keep is not None and p == keep:
+            continue
+        try:
+            p.unlink()
+        except OSError:
+            continue
+        total -= size

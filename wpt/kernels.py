@@ -184,13 +184,14 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
             if wp.static(packets):
                 if span[1] == 0:
                     # an empty list: every camera ray of the pixel misses, so each sample's
-                    # radiance is the environment's (beta 1, MIS weight 1), the same sums as
-                    # the path loop's, with no random numbers drawn (each sample has its own)
-                    for k in range(n_g):
-                        if wp.static(has_env):
+                    # radiance is the environment's (beta 1, MIS weight 1): the path loop's sums,
+                    # added in the same order, without drawing the samples' random numbers
+                    # (each sample's stream is its own: skipping it shifts no other)
+                    if wp.static(has_env):
+                        for k in range(n_g):
                             sum_l += env
                             sum_l2 += wp.cw_mul(env, env)
-                        n_rays += wp.int64(1)
+                    n_rays += wp.int64(n_g)
                     continue
             # the camera rays of up to PACKET samples, through uniform points of the pixel (box
             # filter), traced together (wpt's BVH: closest_hit_packet); each sample's random

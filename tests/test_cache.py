@@ -1,5 +1,6 @@
 """wpt._cache: entries round-trip, a broken entry is rebuilt, and each kind stays within its byte
-budget by dropping the least recently used entries (a load counts as a use)."""
+budget by dropping the least recently used entries (a load counts as a use); temporary files
+of failed or killed writes do not stay."""
 
 import os
 
@@ -66,6 +67,27 @@ def test_prune_leaves_entries_being_written_alone(cache):
     (folder / "z.npz").write_bytes(b"x" * 1000)
     _cache.prune(folder, limit=0)
     assert [p.name for p in folder.iterdir()] == [".y.123.tmp.npz"]
+
+
+def test_a_killed_writers_temporary_file_goes_once_it_is_stale(cache):
+    folder = cache / "kind"
+    folder.mkdir()
+    for name, age in ((".old.1.tmp.npz", _cache.STALE_TMP_S + 60), (".new.2.tmp.npz", 60)):
+        (folder / name).write_bytes(b"x" * 1000)
+        t = os.path.getmtime(folder / name) - age
+        os.utime(folder / name, (t, t))
+    _store("z", 10, [])  # a store prunes the kind
+    assert sorted(p.name for p in folder.iterdir()) == [".new.2.tmp.npz", "z.npz"]
+
+
+def test_a_failed_write_leaves_no_temporary_file(cache, monkeypatch):
+    def fail(*a):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(_cache.os, "replace", fail)
+    calls = []
+    assert _store("x", 10, calls)["a"][0] == 1  # the built arrays all the same
+    assert list((cache / "kind").iterdir()) == []
 
 
 @pytest.mark.parametrize("raw", ["lots", "-1", "nan", "inf"])

@@ -3,12 +3,16 @@ $WPT_CACHE_DIR, else ~/.cache/wpt. Entries are .npz files named by a hash of eve
 derive from; a cache that cannot be read or written only costs a rebuild. Each kind (folder)
 holds at most ``$WPT_CACHE_MAX_MB`` megabytes (default 512): storing an entry removes the
 least recently used ones beyond that (a load marks an entry used), so that a sweep over many
-cameras or an upgraded package (whose sources are part of some keys) cannot fill the disk."""
+cameras or an upgraded package (whose sources are part of some keys) cannot fill the disk.
+An entry is written to a temporary file and renamed into place; a temporary file that a failed
+write leaves is removed at once, and one that a killed process left is removed by the next
+prune once it is :data:`STALE_TMP_S` old (a write takes seconds)."""
 
 from __future__ import annotations
 
 import hashlib
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +21,8 @@ from wpt.errors import WptError
 
 #: bytes each kind of entry may hold on disk; None: ``$WPT_CACHE_MAX_MB`` megabytes, default 512
 MAX_BYTES: int | None = None
+#: age in seconds past which a temporary file is taken for a killed writer's and removed
+STALE_TMP_S = 3600.0
 
 
 def max_bytes() -> int:
@@ -61,30 +67,40 @@ def load_or_build(kind: str, digest: str, build):
     except (OSError, ValueError, KeyError):
         pass
     arrays = build()
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
         np.savez(tmp, **arrays)
         os.replace(tmp, path)
         prune(path.parent, keep=path, limit=limit)
     except OSError:
-        pass
+        try:
+            tmp.unlink(missing_ok=True)  # a full disk's partial file, say
+        except OSError:
+            pass
     return arrays
 
 
 def prune(folder: Path, keep: Path | None = None, limit: int | None = None) -> None:
     """Remove the least recently used entries of ``folder`` until it holds at most ``limit``
     bytes (default :func:`max_bytes`); ``keep`` (the entry just stored) stays even if it alone is
-    larger. Entries another process removes meanwhile are skipped."""
+    larger. Entries another process removes meanwhile are skipped. Temporary files are not
+    counted; those older than :data:`STALE_TMP_S` (a killed writer's) are removed."""
     if limit is None:
         limit = max_bytes()
     entries = []
+    now = time.time()
     for p in folder.glob("*.npz"):
-        if p.name.startswith("."):
-            continue  # another process's entry being written
         try:
             st = p.stat()
         except OSError:
+            continue
+        if p.name.startswith("."):  # a temporary file: another process's entry being written
+            if now - st.st_mtime > STALE_TMP_S:
+                try:
+                    p.unlink()
+                except OSError:
+                    pass
             continue
         entries.append((st.st_mtime, st.st_size, p))
     total = sum(e[1] for e in entries)

@@ -12,10 +12,10 @@ TINY_SIZE = (96, 64)  # the 3-rung ladder's 384 x 256 at a quarter of the size
 TINY_SPP = 4
 
 
-def build_tiny_ladder(spp: int = TINY_SPP, seed: int = 0, size=TINY_SIZE, **kw):
+def build_tiny_ladder(spp: int = TINY_SPP, seed: int = 0, size=TINY_SIZE, roughness=TINY_ROUGHNESS, **kw):
     from wpt import scene
 
-    s = scene.default_ladder("ggx", TINY_ROUGHNESS, spp=spp, seed=seed, **kw)
+    s = scene.default_ladder("ggx", roughness, spp=spp, seed=seed, **kw)
     return scene.with_resolution(s, *size)
 
 

@@ -1,7 +1,9 @@
-"""The path-tracing kernel holds only what its scene uses (checked on the generated C++)."""
+"""The path-tracing kernel holds only what its scene uses (checked on the generated C++), builds
+for CUDA, and renders the CPU's image on a GPU and with either ray caster."""
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from wpt import scene as S
@@ -79,3 +81,77 @@ def test_path_kernel_compiles_for_cuda(tmp_path, ggx_ladder, own_accel):
     k = get_kernel(scene_config(ggx_ladder), own_accel)
     paths = wp.compile_aot_module(k.module, arch=90, module_dir=tmp_path, use_ptx=True)
     assert paths and all(p.stat().st_size > 0 for p in paths)
+
+
+def _cuda_device_count():
+    import warp as wp
+
+    from wpt import _warp
+
+    _warp.init()
+    return wp.get_cuda_device_count()
+
+
+def _block_means(img, var, n, blocks=(4, 6)):
+    """Means of the image's blocks (rows x columns of blocks, per channel) and their standard
+    errors, from the per-pixel sample variance of n samples."""
+    h, w, _ = img.shape
+    bh, bw = h // blocks[0], w // blocks[1]
+    m = img[: bh * blocks[0], : bw * blocks[1]].reshape(blocks[0], bh, blocks[1], bw, 3)
+    v = var[: bh * blocks[0], : bw * blocks[1]].reshape(blocks[0], bh, blocks[1], bw, 3)
+    k = bh * bw
+    return m.mean(axis=(1, 3)), np.sqrt(v.sum(axis=(1, 3)) / n) / k
+
+
+def _render(scene, device, accel):
+    from wpt.render import Renderer
+
+    r = Renderer(scene, threads=2, device=device, accel=accel)
+    r.add_samples(0, scene.spp)
+    return r
+
+
+def _agree(a, b, n, z=5.0):
+    """Block means of two renders of one scene within z combined standard errors (a relative
+    1e-5 where both blocks have no variance, the sky). The two share their random streams, so
+    their difference is smaller than two independent renders'; z = 5 over 72 block channels
+    keeps a false alarm below 1e-4 even for independent renders."""
+    ma, sa = _block_means(a.image(), a.variance(), n)
+    mb, sb = _block_means(b.image(), b.variance(), n)
+    tol = z * np.sqrt(sa * sa + sb * sb) + 1e-5 * np.abs(ma)
+    return np.abs(ma - mb) <= tol, ma, mb
+
+
+@pytest.fixture(scope="module")
+def cpu_ladder_render():
+    from conftest import build_tiny_ladder
+
+    sc = build_tiny_ladder(spp=16)
+    return sc, _render(sc, "cpu", "wpt")
+
+
+@pytest.mark.parametrize("device, accel", [
+    ("cpu", "warp"),
+    pytest.param("cuda", "warp", marks=pytest.mark.skipif(_cuda_device_count() == 0, reason="no CUDA device here")),
+    pytest.param("cuda", "wpt", marks=pytest.mark.skipif(_cuda_device_count() == 0, reason="no CUDA device here")),
+])
+def test_other_devices_and_ray_casters_render_the_cpu_image(cpu_ladder_render, device, accel):
+    """``--device cuda`` runs the same kernels on a GPU (with Warp's wp.Mesh, the default there,
+    and with wpt's BVH): the tiny ladder at 16 spp has the CPU render's image in expectation,
+    block by block (:func:`_agree`), with no dropped samples. The CPU with wp.Mesh runs here
+    too, so that the comparison itself is exercised where no GPU is lent."""
+    sc, ref = cpu_ladder_render
+    r = _render(sc, device, accel)
+    assert r.bad_samples() == 0 and np.isfinite(r.image()).all()
+    ok, ma, mb = _agree(ref, r, sc.spp)
+    assert ok.all(), f"{(~ok).sum()} of {ok.size} block means differ: {ma[~ok]} vs {mb[~ok]}"
+
+
+def test_the_block_comparison_sees_a_different_image(cpu_ladder_render):
+    """The comparison above can fail: the ladder with its roughness reversed does not agree."""
+    sc, ref = cpu_ladder_render
+    from conftest import TINY_ROUGHNESS, build_tiny_ladder
+
+    rev = build_tiny_ladder(spp=16, roughness=tuple(reversed(TINY_ROUGHNESS)))
+    ok, _, _ = _agree(ref, _render(rev, "cpu", "wpt"), sc.spp)
+    assert not ok.all()

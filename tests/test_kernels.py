@@ -149,9 +149,9 @@ def test_other_devices_and_ray_casters_render_the_cpu_image(cpu_ladder_render, d
 
 def test_the_block_comparison_sees_a_different_image(cpu_ladder_render):
     """The comparison above can fail: the ladder with its roughness reversed does not agree."""
-    sc, ref = cpu_ladder_render
     from conftest import TINY_ROUGHNESS, build_tiny_ladder
 
+    sc, ref = cpu_ladder_render
     rev = build_tiny_ladder(spp=16, roughness=tuple(reversed(TINY_ROUGHNESS)))
     ok, _, _ = _agree(ref, _render(rev, "cpu", "wpt"), sc.spp)
     assert not ok.all()

@@ -5,6 +5,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import TINY_ROUGHNESS, build_tiny_ladder
 
 from wpt import scene as S
 from wpt.kernels import generated_source
@@ -124,8 +125,6 @@ def _agree(a, b, n, z=5.0):
 
 @pytest.fixture(scope="module")
 def cpu_ladder_render():
-    from conftest import build_tiny_ladder
-
     sc = build_tiny_ladder(spp=16)
     return sc, _render(sc, "cpu", "wpt")
 
@@ -149,8 +148,6 @@ def test_other_devices_and_ray_casters_render_the_cpu_image(cpu_ladder_render, d
 
 def test_the_block_comparison_sees_a_different_image(cpu_ladder_render):
     """The comparison above can fail: the ladder with its roughness reversed does not agree."""
-    from conftest import TINY_ROUGHNESS, build_tiny_ladder
-
     sc, ref = cpu_ladder_render
     rev = build_tiny_ladder(spp=16, roughness=tuple(reversed(TINY_ROUGHNESS)))
     ok, _, _ = _agree(ref, _render(rev, "cpu", "wpt"), sc.spp)

@@ -93,15 +93,7 @@ def _cuda_device_count():
     return wp.get_cuda_device_count()
 
 
-def _block_means(img, var, n, blocks=(4, 6)):
-    """Means of the image's blocks (rows x columns of blocks, per channel) and their standard
-    errors, from the per-pixel sample variance of n samples."""
-    h, w, _ = img.shape
-    bh, bw = h // blocks[0], w // blocks[1]
-    m = img[: bh * blocks[0], : bw * blocks[1]].reshape(blocks[0], bh, blocks[1], bw, 3)
-    v = var[: bh * blocks[0], : bw * blocks[1]].reshape(blocks[0], bh, blocks[1], bw, 3)
-    k = bh * bw
-    return m.mean(axis=(1, 3)), np.sqrt(v.sum(axis=(1, 3)) / n) / k
+NO_CUDA = pytest.mark.skipif(_cuda_device_count() == 0, reason="no CUDA device here")
 
 
 def _render(scene, device, accel):
@@ -112,15 +104,18 @@ def _render(scene, device, accel):
     return r
 
 
-def _agree(a, b, n, z=5.0):
-    """Block means of two renders of one scene within z combined standard errors (a relative
-    1e-5 where both blocks have no variance, the sky). The two share their random streams, so
-    their difference is smaller than two independent renders'; z = 5 over 72 block channels
-    keeps a false alarm below 1e-4 even for independent renders."""
-    ma, sa = _block_means(a.image(), a.variance(), n)
-    mb, sb = _block_means(b.image(), b.variance(), n)
-    tol = z * np.sqrt(sa * sa + sb * sb) + 1e-5 * np.abs(ma)
-    return np.abs(ma - mb) <= tol, ma, mb
+def _z_by_region(ref, cand, scene):
+    """z of the candidate's mean difference from the reference in each region of the tiny ladder
+    (its rungs, the ground, the sky: :func:`wpt.compare.rung_stats`), with the standard error
+    from both renders' per-pixel variance (the channels' mean variance bounds that of their
+    mean). The two renders share their random streams, so their difference is smaller than two
+    independent renders'; |z| <= 5 over five regions keeps a false alarm below 1e-5 even for
+    independent ones. A region without variance (the sky) gives z = 0 only if it agrees."""
+    from wpt import compare as cmp
+
+    var = (ref.variance().mean(axis=2) + cand.variance().mean(axis=2)) / scene.spp
+    masks = {r.name: r.mask for r in cmp.ladder_regions(scene.camera, cmp.LadderLayout(TINY_ROUGHNESS))}
+    return {k: st.z for k, st in cmp.rung_stats(cand.image(), ref.image(), masks, var).items()}
 
 
 @pytest.fixture(scope="module")
@@ -131,24 +126,24 @@ def cpu_ladder_render():
 
 @pytest.mark.parametrize("device, accel", [
     ("cpu", "warp"),
-    pytest.param("cuda", "warp", marks=pytest.mark.skipif(_cuda_device_count() == 0, reason="no CUDA device here")),
-    pytest.param("cuda", "wpt", marks=pytest.mark.skipif(_cuda_device_count() == 0, reason="no CUDA device here")),
+    pytest.param("cuda", "warp", marks=NO_CUDA),
+    pytest.param("cuda", "wpt", marks=NO_CUDA),
 ])
 def test_other_devices_and_ray_casters_render_the_cpu_image(cpu_ladder_render, device, accel):
     """``--device cuda`` runs the same kernels on a GPU (with Warp's wp.Mesh, the default there,
     and with wpt's BVH): the tiny ladder at 16 spp has the CPU render's image in expectation,
-    block by block (:func:`_agree`), with no dropped samples. The CPU with wp.Mesh runs here
-    too, so that the comparison itself is exercised where no GPU is lent."""
+    region by region (:func:`_z_by_region`), with no dropped samples. The CPU with wp.Mesh runs
+    here too, so that the comparison itself is exercised where no GPU is lent."""
     sc, ref = cpu_ladder_render
     r = _render(sc, device, accel)
     assert r.bad_samples() == 0 and np.isfinite(r.image()).all()
-    ok, ma, mb = _agree(ref, r, sc.spp)
-    assert ok.all(), f"{(~ok).sum()} of {ok.size} block means differ: {ma[~ok]} vs {mb[~ok]}"
+    z = _z_by_region(ref, r, sc)
+    assert all(abs(v) <= 5.0 for v in z.values()), f"regions beyond 5 standard errors: {z}"
 
 
-def test_the_block_comparison_sees_a_different_image(cpu_ladder_render):
+def test_the_region_comparison_sees_a_different_image(cpu_ladder_render):
     """The comparison above can fail: the ladder with its roughness reversed does not agree."""
     sc, ref = cpu_ladder_render
     rev = build_tiny_ladder(spp=16, roughness=tuple(reversed(TINY_ROUGHNESS)))
-    ok, _, _ = _agree(ref, _render(rev, "cpu", "wpt"), sc.spp)
-    assert not ok.all()
+    z = _z_by_region(ref, _render(rev, "cpu", "wpt"), sc)
+    assert any(abs(v) > 5.0 for v in z.values())

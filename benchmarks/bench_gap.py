@@ -13,7 +13,7 @@ camera packets' cost by what their rays hit.
 2. The camera rays of ``bench_raycast.py`` (PACKET rays per pixel, as the renderer traces them)
    split into packets whose rays all miss, all hit the ground or all hit a sphere; prints ns per
    ray of ``closest_hit_packet`` on one thread for each, walking the BVH and testing the pixel's
-   list of triangles (``wpt.primary``), alternated, median of 5 runs.
+   list of triangles (``wpt.accel.pixel_lists``), alternated, median of 5 runs.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ import numpy as np
 import warp as wp
 
 from wpt import _warp
-from wpt.traverse import PACKET, Accel, Cand, closest_hit_packet, packet_of
+from wpt.accel.traverse import PACKET, Accel, Cand, closest_hit_packet, packet_of
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
@@ -38,7 +38,7 @@ def depth_table(ndf: str, depths, spp: int, rounds: int, threads: int = 2):
     import mitsuba_ladder as ML
 
     from wpt import scene as S
-    from wpt.render import Renderer
+    from wpt.render.renderer import Renderer
 
     ML.pick_llvm()
     import mitsuba as mi
@@ -96,9 +96,9 @@ def _packets(acc: Accel, o: wp.vec3, d: wp.array(dtype=wp.vec3), pixel: wp.array
 def packet_table(runs: int = 5):
     import bench_raycast as B
 
-    from wpt.accel import build_cached
-    from wpt.geometry import camera_basis
-    from wpt.primary import pixel_lists_cached
+    from wpt.accel.build import build_cached
+    from wpt.scene.camera import camera_basis
+    from wpt.accel.pixel_lists import pixel_lists_cached
 
     _warp.init()
     scene, meshes = B.ladder_geometry()
@@ -120,7 +120,7 @@ def packet_table(runs: int = 5):
     what = np.where(face < 0, 0, np.where(face >= n_sphere, 1, 2)).reshape(-1, B.PACKET)
     pure = np.all(what == what[:, :1], axis=1)
     print(f"camera packets ({B.PACKET} rays from one pixel; {np.mean(~pure):.1%} of them mixed, left out), one thread,")
-    print("ns per ray walking the BVH / testing the pixel's list of triangles (wpt.primary):")
+    print("ns per ray walking the BVH / testing the pixel's list of triangles (wpt.accel.pixel_lists):")
     for c, name in enumerate(("miss", "ground", "sphere")):
         sel = np.flatnonzero(pure & (what[:, 0] == c))
         idx = (sel[:, None] * B.PACKET + np.arange(B.PACKET)).ravel()

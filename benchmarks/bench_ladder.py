@@ -43,7 +43,7 @@ def ladder(ndf, spp, res, masking):
 
 def wpt_runs(scene, runs, threads, accel="auto"):
     """Median figures of ``runs`` full renders (kernels compiled beforehand)."""
-    from wpt.render import Renderer
+    from wpt.render.renderer import Renderer
 
     secs, rays, img = [], [], None
     for r in range(runs):
@@ -68,7 +68,7 @@ def cold_compile(ndf):
     """Compile seconds of a one-NDF ladder kernel with an empty kernel cache, in a fresh process."""
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, WARP_CACHE_PATH=cache)
-        code = ("from wpt import scene as S; from wpt.render import Renderer;"
+        code = ("from wpt import scene as S; from wpt.render.renderer import Renderer;"
                 f"r = Renderer(S.with_resolution(S.default_ladder('{ndf}', (0.5,), spp=1), 16, 8));"
                 "print(r.compile_seconds)")
         _, out = subprocess_time(code, env)
@@ -85,7 +85,7 @@ def warm_start(ndf):
         t0 = time.perf_counter()
         subprocess.run(cmd, capture_output=True, check=True)
         wall = time.perf_counter() - t0
-        from wpt.image_io import read_exr
+        from wpt.io.images import read_exr
 
         _, meta = read_exr(next(Path(out).glob("*.exr")))
         return wall - float(meta.get("wpt:render_seconds", 0.0))
@@ -136,7 +136,7 @@ def main():
     ndfs = args.ndf.split(",")
 
     from wpt import _warp
-    from wpt.image_io import read_exr
+    from wpt.io.images import read_exr
 
     _warp.init()
     try:
@@ -152,7 +152,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         for ndf in ndfs:
             sc = ladder(ndf, args.spp, res, "separable" if have_mi else "height-correlated")
-            from wpt.render import Renderer
+            from wpt.render.renderer import Renderer
 
             for accel in ("warp", "wpt"):  # compile outside the timing
                 Renderer(ladder(ndf, 1, (16, 8), sc.materials[0].masking), accel=accel)

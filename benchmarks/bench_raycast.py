@@ -3,7 +3,7 @@
 Builds the 9 icospheres (subdivision 5) + ground quad of the default ladder, generates three
 seeded float32 ray batches (coherent camera rays of the default camera with jittered samples,
 cosine-distributed bounce rays from sphere surfaces, shadow rays from sphere surfaces to the
-area light), casts each with wpt.traverse (closest_hit / any_hit; the camera rays also as packets of 8 rays
+area light), casts each with wpt.accel.traverse (closest_hit / any_hit; the camera rays also as packets of 8 rays
 through one pixel, closest_hit_packet, the way the renderer traces them) and with Warp's
 mesh_query_ray(_anyhit) on 1 and 2 threads, and prints the median rays/s of several rounds and
 the agreement of the two (hit/miss, face, |dt| where the faces agree, and the rays that hit
@@ -35,9 +35,9 @@ import warp as wp
 
 from wpt import _warp
 from wpt import scene as S
-from wpt.accel import build_cached
-from wpt.geometry import camera_rays
-from wpt.traverse import (NOT_TRACED, PACKET, Accel, any_hit, closest_hit, closest_hit_packet, insts_of, packet_of,
+from wpt.accel.build import build_cached
+from wpt.scene.camera import camera_rays
+from wpt.accel.traverse import (NOT_TRACED, PACKET, Accel, any_hit, closest_hit, closest_hit_packet, insts_of, packet_of,
                           tris_of)
 
 
@@ -277,7 +277,7 @@ def main():
     t0 = time.perf_counter()
     mesh = wp.Mesh(points=wp.array(V.astype(np.float32), dtype=wp.vec3), indices=wp.array(F.reshape(-1).astype(np.int32), dtype=int))
     t_mesh = time.perf_counter() - t0
-    from wpt.accel import build_wide
+    from wpt.accel.build import build_wide
 
     t0 = time.perf_counter()
     build_wide(*meshes[0])  # one sphere's bottom level, uncached

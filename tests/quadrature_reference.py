@@ -185,7 +185,7 @@ def beckmann_visible_slope(cos_o, alpha, u1):
     bisection steps with math.erf."""
     import math
 
-    from wpt.ndf.beckmann import XLIM
+    from wpt.core.ndf.beckmann import XLIM
 
     sin_o = math.sqrt(max(0.0, 1.0 - cos_o * cos_o))
     ws = np.array([alpha * sin_o, 0.0, cos_o])

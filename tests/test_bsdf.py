@@ -1,4 +1,4 @@
-"""Tests of the conductor and plastic BRDFs (``wpt.bsdf.make``) for every registered NDF:
+"""Tests of the conductor and plastic BRDFs (``wpt.core.bsdf.make``) for every registered NDF:
 chi-square of ωi sampling against ``pdf``, directional albedo against the reference table,
 sample weights, reciprocity, energy conservation and the delta (mirror) path.
 
@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 import quadrature_reference as ref
-import wpt.bsdf
-import wpt.ndf
-from wpt.chi2 import chi2_test, mirror
+import wpt.core.bsdf
+import wpt.core.ndf
+from wpt.analysis.chi2 import chi2_test, mirror
 
-NDFS = wpt.ndf.NDFS
+NDFS = wpt.core.ndf.NDFS
 KINDS = ("conductor", "plastic")
 ALPHAS = (0.05, 0.25, 0.5, 1.0)
 THETAS_O = (0.0, 30.0, 60.0, 85.0)  # degrees
@@ -32,14 +32,14 @@ PLASTIC_BASE = (1.0, 0.8, 0.4)
 
 
 def bsdf(kind, ndf, alpha, sampler=None, masking="height-correlated", fresnel="conductor", precision="float32"):
-    """``wpt.bsdf.make`` with the default sampler made explicit, cached (a plastic builds its
+    """``wpt.core.bsdf.make`` with the default sampler made explicit, cached (a plastic builds its
     coat-albedo table, ~0.5 s, so the tests share objects wherever they can)."""
-    return _bsdf(kind, ndf, float(alpha), sampler or wpt.ndf.default_sampler(ndf), masking, fresnel, precision)
+    return _bsdf(kind, ndf, float(alpha), sampler or wpt.core.ndf.default_sampler(ndf), masking, fresnel, precision)
 
 
 @functools.lru_cache(maxsize=None)
 def _bsdf(kind, ndf, alpha, sampler, masking, fresnel, precision):
-    return wpt.bsdf.make(kind, ndf=ndf, alpha=alpha, sampler=sampler, masking=masking, fresnel=fresnel,
+    return wpt.core.bsdf.make(kind, ndf=ndf, alpha=alpha, sampler=sampler, masking=masking, fresnel=fresnel,
                          base=PLASTIC_BASE, precision=precision)
 
 
@@ -52,10 +52,10 @@ def seed_of(*key):
 
 
 def test_api_lists():
-    assert wpt.bsdf.MASKINGS == ("height-correlated", "separable", "vcavity")
+    assert wpt.core.bsdf.MASKINGS == ("height-correlated", "separable", "vcavity")
     for name in NDFS:
-        s = wpt.ndf.samplers_for(name)
-        assert s[: len(wpt.ndf.get(name).samplers)] == wpt.ndf.get(name).samplers
+        s = wpt.core.ndf.samplers_for(name)
+        assert s[: len(wpt.core.ndf.get(name).samplers)] == wpt.core.ndf.get(name).samplers
         assert {"cosine", "uniform"} <= set(s)
 
 
@@ -70,7 +70,7 @@ CHI2_CASES = [
     (kind, name, s, alpha, th, "height-correlated")
     for kind in KINDS
     for name in NDFS
-    for s in wpt.ndf.get(name).samplers
+    for s in wpt.core.ndf.get(name).samplers
     for alpha in ALPHAS
     for th in THETAS_O
 ]
@@ -81,7 +81,7 @@ CHI2_CASES += [
     for th in (0.0, 60.0, 85.0)
 ]
 CHI2_CASES += [
-    ("plastic", name, wpt.ndf.default_sampler(name), 0.25, th, masking)
+    ("plastic", name, wpt.core.ndf.default_sampler(name), 0.25, th, masking)
     for name in NDFS
     for masking in ("separable", "vcavity")
     for th in (30.0, 85.0)
@@ -207,7 +207,7 @@ ENERGY_ALPHAS = (2e-3, 0.25, 1.0)
 ENERGY_THETAS = THETAS_O + (89.0,)
 
 
-@pytest.mark.parametrize("masking", wpt.bsdf.MASKINGS)
+@pytest.mark.parametrize("masking", wpt.core.bsdf.MASKINGS)
 @pytest.mark.parametrize("kind, fresnel", [("conductor", "one"), ("conductor", "conductor"), ("plastic", "conductor")],
                          ids=["conductor-F1", "conductor-gold", "plastic"])
 @pytest.mark.parametrize("name", NDFS)
@@ -230,8 +230,8 @@ def test_energy_conservation(name, kind, fresnel, masking):
 # every sampler with the default masking; the other maskings (which change eval, hence the
 # weights) with the default sampler
 WEIGHT_CASES = [(kind, name, s, "height-correlated") for kind in KINDS for name in NDFS
-                for s in wpt.ndf.samplers_for(name)]
-WEIGHT_CASES += [(kind, name, wpt.ndf.default_sampler(name), m) for kind in KINDS for name in NDFS
+                for s in wpt.core.ndf.samplers_for(name)]
+WEIGHT_CASES += [(kind, name, wpt.core.ndf.default_sampler(name), m) for kind in KINDS for name in NDFS
                  for m in ("separable", "vcavity")]
 
 
@@ -272,7 +272,7 @@ def test_sample_weight_is_eval_over_pdf(kind, name, sampler, masking):
     assert not problems, f"{kind}/{name}/{sampler}/{masking}: " + "; ".join(problems)
 
 
-@pytest.mark.parametrize("masking", wpt.bsdf.MASKINGS)
+@pytest.mark.parametrize("masking", wpt.core.bsdf.MASKINGS)
 @pytest.mark.parametrize("name", NDFS)
 @pytest.mark.parametrize("kind", KINDS)
 def test_reciprocity(kind, name, masking):
@@ -316,7 +316,7 @@ DELTA_ALPHAS = (0.0, 1e-4, 1e-3, 2e-3)  # < 1e-3 is a delta mirror; 1e-3 and 2e-
 def _near_mirror(wo_list):
     """Pairs (ωo, ωi) with ωi at angles {0, 1e-7, 1e-5, 1e-3, 1e-2} rad from mirror(ωo), at
     several azimuths about it (and only those above the horizon)."""
-    from wpt.chi2 import frame_from_pole
+    from wpt.analysis.chi2 import frame_from_pole
 
     out_o, out_i = [], []
     for wo in wo_list:
@@ -347,7 +347,7 @@ def test_delta_path(kind, name):
     problems = []
     # a plastic at α ≥ 1e-3 builds a coat table per object: its default sampler and "cosine"
     # (the hemisphere branch of its sampler) only; conductors get every sampler
-    samplers = wpt.ndf.samplers_for(name) if kind == "conductor" else (wpt.ndf.default_sampler(name), "cosine")
+    samplers = wpt.core.ndf.samplers_for(name) if kind == "conductor" else (wpt.core.ndf.default_sampler(name), "cosine")
     for sampler in samplers:
         for alpha in DELTA_ALPHAS:
             b = bsdf(kind, name, alpha, sampler)
@@ -385,9 +385,9 @@ def test_disk_cached_coat_albedo_is_the_quadrature(tmp_path, monkeypatch):
     bit for bit, when it fills the cache and when it reads it back; another roughness is another
     entry."""
     monkeypatch.setenv("WPT_CACHE_DIR", str(tmp_path))
-    ref = wpt.bsdf._coat_albedo("ggx", 0.3, "height-correlated", "vndf", 1.5)
+    ref = wpt.core.bsdf._coat_albedo("ggx", 0.3, "height-correlated", "vndf", 1.5)
     for _ in range(2):  # fills the cache, then reads it
-        assert np.array_equal(wpt.bsdf.coat_albedo("ggx", 0.3, "height-correlated", "vndf", 1.5), ref)
+        assert np.array_equal(wpt.core.bsdf.coat_albedo("ggx", 0.3, "height-correlated", "vndf", 1.5), ref)
     assert len(list((tmp_path / "coat").iterdir())) == 1
-    other = wpt.bsdf.coat_albedo("ggx", 0.6, "height-correlated", "vndf", 1.5)
+    other = wpt.core.bsdf.coat_albedo("ggx", 0.6, "height-correlated", "vndf", 1.5)
     assert len(list((tmp_path / "coat").iterdir())) == 2 and not np.array_equal(other, ref)

@@ -1,5 +1,5 @@
-"""wpt.bvh_build.build_bvh_binned (binned SAH, Wald 2007, built level by level in numpy) gives
-trees with wpt.accel.build_bvh's contract, close to its SAH cost, that trace like the default
+"""wpt.accel.bvh_binned.build_bvh_binned (binned SAH, Wald 2007, built level by level in numpy) gives
+trees with wpt.accel.build.build_bvh's contract, close to its SAH cost, that trace like the default
 builder.
 
 Structure on random triangle soups, icospheres, degenerate (zero-area, collinear) triangles,
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from wpt.accel import MAX_DEPTH, _leaf_ref, build, build_bvh, collapse
-from wpt.bvh_build import build_bvh_binned
+from wpt.accel.build import MAX_DEPTH, _leaf_ref, build, build_bvh, collapse
+from wpt.accel.bvh_binned import build_bvh_binned
 
 
 def _boxes(v, f):
@@ -214,7 +214,7 @@ def test_ray_casts_agree_with_default_builder():
     import warp as wp
 
     from wpt import _warp
-    from wpt.traverse import Accel, closest_hit
+    from wpt.accel.traverse import Accel, closest_hit
 
     @wp.kernel(enable_backward=False)
     def cast(acc: Accel, o: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp.vec3),

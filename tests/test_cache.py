@@ -1,4 +1,4 @@
-"""wpt._cache: entries round-trip, a broken entry is rebuilt, and each kind stays within its byte
+"""wpt.io.cache: entries round-trip, a broken entry is rebuilt, and each kind stays within its byte
 budget by dropping the least recently used entries (a load counts as a use); temporary files
 of failed or killed writes do not stay."""
 
@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from wpt import _cache
+from wpt.io import cache as _cache
 from wpt.errors import WptError
 
 

@@ -1,4 +1,4 @@
-"""Self-tests of the chi-square harness :mod:`wpt.chi2` on distributions sampled exactly in numpy.
+"""Self-tests of the chi-square harness :mod:`wpt.analysis.chi2` on distributions sampled exactly in numpy.
 
 A harness that never fails proves nothing, so each "passes" case has a "fails" twin with a
 deliberately wrong pdf or sampler. All runs are seeded (deterministic). The passing cases use
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from wpt.chi2 import chi2_test, frame_from_pole, mirror
+from wpt.analysis.chi2 import chi2_test, frame_from_pole, mirror
 
 
 def cosine_sample(n, rng):

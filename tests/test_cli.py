@@ -1,6 +1,6 @@
 """``wpt render``: flag validation, file names, metadata, atomic output, and end-to-end renders.
 
-The first part replaces :func:`wpt.render.render` by a stand-in so that it tests the command
+The first part replaces :func:`wpt.render.renderer.render` by a stand-in so that it tests the command
 line alone; the last part ("End to end") runs the real renderer at tiny sizes.
 """
 
@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from conftest import TINY_ROUGHNESS, build_tiny_ladder, project, projected_radius
-from wpt import cli, image_io
+from wpt import cli
+from wpt.io import images as image_io
 from wpt import scene as sc
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,7 +42,7 @@ def files_in(folder: Path) -> list[str]:
 
 @pytest.fixture
 def fake_render(monkeypatch):
-    """Install a fake ``wpt.render`` module; returns the list of scenes it was asked to render."""
+    """Install a fake ``wpt.render.renderer`` module; returns the list of scenes it was asked to render."""
     calls = []
 
     def render(scene, *, threads=None, device="cpu", progress=False, accel="auto"):
@@ -53,9 +54,9 @@ def fake_render(monkeypatch):
         img[..., 2] = scene.spp
         return types.SimpleNamespace(image=img, seconds=0.25, compile_seconds=0.5)
 
-    mod = types.ModuleType("wpt.render")
+    mod = types.ModuleType("wpt.render.renderer")
     mod.render = render
-    monkeypatch.setitem(sys.modules, "wpt.render", mod)
+    monkeypatch.setitem(sys.modules, "wpt.render.renderer", mod)
     return calls
 
 
@@ -84,8 +85,8 @@ def test_documented_flags():
 
 
 def test_help_lists_registry_names():
-    from wpt import bsdf, ndf
-
+    from wpt.core import bsdf
+    from wpt.core import ndf
     assert cli.NDF_NAMES_HELP == ", ".join(ndf.NDFS)
     assert cli.SAMPLER_NAMES_HELP == ", ".join(ndf.SAMPLERS)
     assert cli.MASKING_NAMES_HELP == ", ".join(bsdf.MASKINGS)
@@ -101,7 +102,7 @@ def test_help_exits_0(capsys):
 
 def test_help_does_not_import_warp():
     code = ("import sys; from wpt.cli import main; rc = main(['render', '--help']); "
-            "assert 'warp' not in sys.modules and 'wpt.render' not in sys.modules; sys.exit(rc)")
+            "assert 'warp' not in sys.modules and 'wpt.render.renderer' not in sys.modules; sys.exit(rc)")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
 
@@ -290,14 +291,13 @@ def test_default_threads_is_cpu_count(tmp_path, capsys, fake_render):
 
 
 def test_ndf_all(tmp_path, capsys, fake_render):
-    from wpt import ndf
-
+    from wpt.core import ndf
     rc, out, _ = run(["render", "--ndf", "all", *TINY_ARGS, "--out", str(tmp_path)], capsys)
     assert rc == 0
     assert [c["scene"].ladder.ndf for c in fake_render] == list(ndf.NDFS)
     assert [c["scene"].materials[0].sampler for c in fake_render] == [ndf.default_sampler(n) for n in ndf.NDFS]
     paths = out.splitlines()
-    assert len(paths) == 2 * len(ndf.NDFS) + 2 == len(set(paths))  # + the contact sheet (wpt.sheet)
+    assert len(paths) == 2 * len(ndf.NDFS) + 2 == len(set(paths))  # + the contact sheet (wpt.analysis.sheet)
     assert Path(paths[-2]).name.startswith("sheet_ladder_all_")
     assert all(Path(p).exists() for p in paths)
 
@@ -328,7 +328,7 @@ def test_interrupt_writes_nothing(tmp_path, capsys, fake_render, monkeypatch):
     def interrupted(scene, **kw):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(sys.modules["wpt.render"], "render", interrupted)
+    monkeypatch.setattr(sys.modules["wpt.render.renderer"], "render", interrupted)
     rc, out, err = run(["render", *TINY_ARGS, "--out", str(tmp_path / "o")], capsys)
     assert rc == 130 and out == ""
     assert err.strip() == "wpt: interrupted; nothing written"
@@ -349,14 +349,14 @@ def test_interrupt_during_write_leaves_no_partial_exr(tmp_path, capsys, fake_ren
 
 
 def test_interrupt_after_first_ndf(tmp_path, capsys, fake_render, monkeypatch):
-    real = sys.modules["wpt.render"].render
+    real = sys.modules["wpt.render.renderer"].render
 
     def second_interrupted(scene, **kw):
         if scene.ladder.ndf != "ggx":
             raise KeyboardInterrupt
         return real(scene, **kw)
 
-    monkeypatch.setattr(sys.modules["wpt.render"], "render", second_interrupted)
+    monkeypatch.setattr(sys.modules["wpt.render.renderer"], "render", second_interrupted)
     rc, out, err = run(["render", "--ndf", "ggx,beckmann", *TINY_ARGS, "--out", str(tmp_path)], capsys)
     assert rc == 130
     assert len(out.splitlines()) == 2 and "nothing written after the 2 file(s) listed above" in err
@@ -382,7 +382,7 @@ def test_end_to_end_render(tmp_path, capsys):
 
 
 def test_thread_count_determinism(tiny_ladder):
-    from wpt.render import render
+    from wpt.render.renderer import render
 
     a = render(tiny_ladder, threads=1).image
     b = render(tiny_ladder, threads=2).image
@@ -398,8 +398,7 @@ def test_passes_without_barriers_keep_the_image(tiny_ladder, monkeypatch):
     order: 24 small chunks and three passes (8, 8, 4 spp) on 2 and 3 threads give the 1-thread
     image bit for bit, in one call or in calls split at a pass boundary; a failing launch is
     raised to the caller, not waited on forever."""
-    from wpt import render as R
-
+    from wpt.render import renderer as R
     monkeypatch.setattr(R, "CHUNK_PIXELS", 256)
     s = sc.with_render_settings(tiny_ladder, spp=20)
     a = R.render(s, threads=1).image.view(np.uint32)
@@ -424,7 +423,7 @@ def test_passes_without_barriers_keep_the_image(tiny_ladder, monkeypatch):
     assert len(calls) < 72
 
 def test_ladder_toml_renders_bit_identically(tiny_ladder):
-    from wpt.render import render
+    from wpt.render.renderer import render
 
     from_file = sc.with_resolution(
         sc.load_scene(SCENES / "ladder.toml", roughness=TINY_ROUGHNESS, spp=4), 96, 64)
@@ -445,7 +444,7 @@ def sphere_luminance(img, camera, center, radius=1.0, shrink=0.7):
 
 
 def test_left_sphere_sharper_than_right():
-    from wpt.render import render
+    from wpt.render.renderer import render
 
     scene = build_tiny_ladder(spp=16, size=(192, 128))
     img = render(scene, threads=2).image

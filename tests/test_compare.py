@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from wpt import compare as cmp
-from wpt import image_io
+from wpt.analysis import compare as cmp
+from wpt.io import images as image_io
 from wpt.cli import main
 from wpt.errors import WptError
 
@@ -134,7 +134,7 @@ def test_ladder_camera_matches_default_ladder():
 
 def _pixel_rays(cam):
     """Unit rays through pixel centres, written out from the renderer's convention (README,
-    wpt.render): sx = (2x/W - 1) tan(fov/2), sy = (1 - 2y/H) tan(fov/2) H/W, row 0 at the top."""
+    wpt.render.renderer): sx = (2x/W - 1) tan(fov/2), sy = (1 - 2y/H) tan(fov/2) H/W, row 0 at the top."""
     o = np.asarray(cam.origin, float)
     f = np.asarray(cam.target, float) - o
     f /= np.linalg.norm(f)

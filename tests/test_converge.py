@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wpt import converge as cv
+from wpt.analysis import converge as cv
 from wpt import scene as sc
 from wpt.cli import main
 
@@ -191,7 +191,7 @@ def test_pixel_rule_is_converged():
 
 
 def test_subpixel_rays_follow_the_camera_convention():
-    from wpt.geometry import camera_rays
+    from wpt.scene.camera import camera_rays
 
     cam = furnace("ggx", (0.5,), size=(12, 8)).camera
     d, _ = camera_rays(cam, 2)
@@ -263,7 +263,7 @@ def test_furnace_renderer_composites_the_spheres_rendered_alone():
     and each sphere's own render (same sample batches) inside it, bit for bit."""
     import dataclasses
 
-    from wpt.render import Renderer
+    from wpt.render.renderer import Renderer
 
     scene = furnace("ggx", (0.3, 0.7), "dcos", size=(40, 16))
     fr = cv.FurnaceRenderer(scene, threads=2, spp_stride=16)
@@ -420,8 +420,7 @@ def test_cli_bad_input_exits_2(tmp_path, capsys, args, words):
 
 
 def test_cli_reference_of_another_size_exits_2(tmp_path, capsys):
-    from wpt import image_io
-
+    from wpt.io import images as image_io
     exr = tmp_path / "ref.exr"
     image_io.write_exr(exr, np.ones((10, 20, 3), np.float32))
     rc, _, err = run_cli(["converge", "--reference", str(exr), "--resolution", "24x16", "--out", str(tmp_path)], capsys)
@@ -436,7 +435,7 @@ def test_cli_furnace_with_nothing_to_score_exits_2(tmp_path, capsys):
 
 def test_plan_skips_missing_samplers_under_ndf_all(tmp_path):
     from wpt.cli import build_parser
-    from wpt.commands import converge as cmd
+    from wpt.cli import converge as cmd
 
     args = build_parser().parse_args(["converge", "--ndf", "all", "--sampler", "vndf,cosine", "--out", str(tmp_path)])
     p = cmd.plan(args)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wpt import image_io
+from wpt.io import images as image_io
 from wpt.errors import WptError
 
 

@@ -8,8 +8,8 @@ import pytest
 from conftest import TINY_ROUGHNESS, build_tiny_ladder
 
 from wpt import scene as S
-from wpt.kernels import generated_source
-from wpt.render import get_kernel, scene_config
+from wpt.render.kernel import generated_source
+from wpt.render.renderer import get_kernel, scene_config
 
 # Source lines that only a given NDF / feature puts into the generated code (Warp copies each
 # Python statement into the C++ as a comment).
@@ -97,7 +97,7 @@ NO_CUDA = pytest.mark.skipif(_cuda_device_count() == 0, reason="no CUDA device h
 
 
 def _render(scene, device, accel):
-    from wpt.render import Renderer
+    from wpt.render.renderer import Renderer
 
     r = Renderer(scene, threads=2, device=device, accel=accel)
     r.add_samples(0, scene.spp)
@@ -106,13 +106,12 @@ def _render(scene, device, accel):
 
 def _z_by_region(ref, cand, scene):
     """z of the candidate's mean difference from the reference in each region of the tiny ladder
-    (its rungs, the ground, the sky: :func:`wpt.compare.rung_stats`), with the standard error
+    (its rungs, the ground, the sky: :func:`wpt.analysis.compare.rung_stats`), with the standard error
     from both renders' per-pixel variance (the channels' mean variance bounds that of their
     mean). The two renders share their random streams, so their difference is smaller than two
     independent renders'; |z| <= 5 over five regions keeps a false alarm below 1e-5 even for
     independent ones. A region without variance (the sky) gives z = 0 only if it agrees."""
-    from wpt import compare as cmp
-
+    from wpt.analysis import compare as cmp
     var = (ref.variance().mean(axis=2) + cand.variance().mean(axis=2)) / scene.spp
     masks = {r.name: r.mask for r in cmp.ladder_regions(scene.camera, cmp.LadderLayout(TINY_ROUGHNESS))}
     return {k: st.z for k, st in cmp.rung_stats(cand.image(), ref.image(), masks, var).items()}

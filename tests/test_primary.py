@@ -1,8 +1,8 @@
-"""Per-pixel triangle lists (wpt.primary) give every camera ray the BVH's hit.
+"""Per-pixel triangle lists (wpt.accel.pixel_lists) give every camera ray the BVH's hit.
 
 For each scene and camera, every pixel's camera rays (8 per pixel: jittered, and at the pixel's
 corners and edges, where the lists' margins matter) are traced as one packet twice with
-:func:`wpt.traverse.closest_hit_packet`: against the pixel's list and by the BVH walk. Asked:
+:func:`wpt.accel.traverse.closest_hit_packet`: against the pixel's list and by the BVH walk. Asked:
 the same distance and triangle on every lane (the rays are random, so exact ties between two
 triangles do not occur). Also asked, so that the test exercises what it claims: most pixels
 have lists; back faces of closed convex meshes and what a convex mesh covers are left out;
@@ -16,9 +16,9 @@ import warp as wp
 from test_traverse import _convex_meshes, _scene
 
 from wpt import _warp
-from wpt.accel import build
-from wpt.primary import MAX_LIST, pixel_lists, pixel_lists_cached
-from wpt.traverse import NOT_TRACED, PACKET, Accel, Cand, closest_hit_packet, closest_hit_slot, packet_of
+from wpt.accel.build import build
+from wpt.accel.pixel_lists import MAX_LIST, pixel_lists, pixel_lists_cached
+from wpt.accel.traverse import NOT_TRACED, PACKET, Accel, Cand, closest_hit_packet, closest_hit_slot, packet_of
 
 
 @wp.kernel(enable_backward=False)
@@ -170,8 +170,7 @@ def test_disk_cached_lists_are_the_lists(convex_scene, tmp_path, monkeypatch):
 
 
 def test_render_is_the_same_with_and_without_lists(tiny_ladder, monkeypatch):
-    from wpt import render
-
+    from wpt.render import renderer as render
     images = []
     for lists in (True, False):
         monkeypatch.setattr(render, "CAMERA_LISTS", lists)
@@ -185,8 +184,7 @@ def test_render_is_the_same_with_and_without_lists(tiny_ladder, monkeypatch):
 def test_lists_built_in_bands_are_the_same(convex_scene, monkeypatch):
     """A large image's (triangle, pixel) pairs are examined a band of rows at a time; the
     bands change nothing."""
-    from wpt import primary
-
+    from wpt.accel import pixel_lists as primary
     _, acc_data = convex_scene
     cam = _camera(*CAMERAS["close"])
     ref = pixel_lists(acc_data, *cam, 64, 40)

@@ -11,7 +11,7 @@ import pytest
 
 from wpt import scene as sc
 from wpt.errors import WptError
-from wpt.spec import CONDUCTORS
+from wpt.scene.spec import CONDUCTORS
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ROOT / "scenes"

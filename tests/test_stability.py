@@ -1,10 +1,10 @@
 """Numerical stability (issue 5): every guard of the microfacet core is reached by a case, the
-reduced stability sweep (``wpt.stability.REDUCED``) has no NaN/Inf, handles u = 1.0 and
+reduced stability sweep (``wpt.analysis.stability.REDUCED``) has no NaN/Inf, handles u = 1.0 and
 cos(theta) = 0 exactly and keeps float32 within its documented bounds of float64, and small renders
 (ladder, grazing view, delta rung against alpha = 1e-3) are finite and continuous.
 
-Guards: every clamp, epsilon and degenerate-case branch in ``wpt/shading.py``, ``wpt/bsdf.py`` and
-``wpt/ndf/*.py`` carries a trailing ``# guard: <id>`` comment. :data:`GUARD_CASES` maps every id
+Guards: every clamp, epsilon and degenerate-case branch in ``wpt/core/shading.py``, ``wpt/core/bsdf/__init__.py`` and
+``wpt/core/ndf/*.py`` carries a trailing ``# guard: <id>`` comment. :data:`GUARD_CASES` maps every id
 to inputs that reach that guard and the value expected there; :func:`test_every_guard_has_a_case`
 greps the sources, so a new guard must come with its case.
 """
@@ -22,12 +22,14 @@ import numpy as np
 import pytest
 import warp as wp
 
-import wpt.bsdf
-import wpt.ndf
-from wpt import _warp, shading, tables
-from wpt import stability as st
-from wpt.ndf.beckmann import XLIM
-from wpt.shading import LAMBDA_MAX, ONE_MINUS_EPS
+import wpt.core.bsdf
+import wpt.core.ndf
+from wpt import _warp
+from wpt.core import shading
+from wpt.core import tables
+from wpt.analysis import stability as st
+from wpt.core.ndf.beckmann import XLIM
+from wpt.core.shading import LAMBDA_MAX, ONE_MINUS_EPS
 
 ROOT = Path(__file__).resolve().parents[1]
 CORE = [ROOT / "wpt" / "shading.py", ROOT / "wpt" / "bsdf.py", *sorted((ROOT / "wpt" / "ndf").glob("*.py"))]
@@ -56,7 +58,7 @@ def sph(theta, phi=0.0) -> tuple:
 
 
 def ndf(name):
-    return wpt.ndf.get(name)
+    return wpt.core.ndf.get(name)
 
 
 def d(name, w, alpha=0.5, precision="float32"):
@@ -79,7 +81,7 @@ def sample(name, wo, u, alpha=0.5, sampler="dcos", precision="float32"):
 def brdf(kind, name="ggx", alpha=0.25, sampler=None, fresnel="conductor", base=(0.8, 0.8, 0.8), coat_ior=1.5,
          masking="height-correlated", precision="float32"):
     kw = {} if kind == "diffuse" else dict(ndf=name, alpha=alpha, sampler=sampler, fresnel=fresnel, masking=masking)
-    return wpt.bsdf.make(kind, base=base, coat_ior=coat_ior, precision=precision, **kw)
+    return wpt.core.bsdf.make(kind, base=base, coat_ior=coat_ior, precision=precision, **kw)
 
 
 def bsdf_eval(b, wo, wi):
@@ -232,7 +234,7 @@ def _vndf_pdf_zero_rows():
 
 def _plastic_base_only(wo, wi, coat_ior=1.5, base=0.8):
     """numpy: the base lobe of a smooth (delta-coat) plastic, E_s = smooth dielectric Fresnel."""
-    row = wpt.bsdf.plastic_row(np.zeros(tables.TAB_WIDTH), "ggx", 0.0, "height-correlated", "vndf", coat_ior)
+    row = wpt.core.bsdf.plastic_row(np.zeros(tables.TAB_WIDTH), "ggx", 0.0, "height-correlated", "vndf", coat_ior)
     es = row[tables.TAB_ES: tables.TAB_ES + tables.N_ES]
     mu = tables.es_grid()
     eo, ei = np.interp(min(wo[2], 1.0), mu, es), np.interp(wi[2], mu, es)
@@ -240,7 +242,7 @@ def _plastic_base_only(wo, wi, coat_ior=1.5, base=0.8):
 
 
 GUARD_CASES: dict[str, list[Case]] = {
-    # --- wpt/shading.py
+    # --- wpt/core/shading.py
     "tan2-horizon": [Case("tan^2 on the horizon is the finite 3e38, not inf", lambda: sh("tan2", v=(1, 0, 0))[0],
                           f32(3.0e38))],
     "safe-sqrt": [Case("sqrt of a negative rounding residue is 0", lambda: sh("safe_sqrt", x=-1e-7)[0], 0.0)],
@@ -275,7 +277,7 @@ GUARD_CASES: dict[str, list[Case]] = {
     "cosine-pdf-below": [Case("pdf below the horizon is 0", lambda: sh("cosine_pdf", v=(0, 0.6, -0.8))[0], 0.0)],
     "uniform-r": [Case("u1 = 1: r = sqrt(1 - 1) = 0, +z", lambda: tuple(sh("uniform", v=(1.0, 0.3, 0))[1]), Z)],
     "uniform-pdf-below": [Case("pdf on the horizon is 0", lambda: sh("uniform_pdf", v=(1, 0, 0))[0], 0.0)],
-    # --- wpt/ndf/_common.py
+    # --- wpt/core/ndf/_common.py
     "min-alpha": [Case("alpha = 0 evaluates the alpha = 1e-4 lobe", lambda: d("ggx", Z, 0.0),
                        lambda v: v == d("ggx", Z, 1e-4) and math.isclose(v, 1 / (math.pi * 1e-8), rel_tol=1e-6))],
     "tab-lambda-horizon": [Case(f"{n} Lambda on the horizon = LAMBDA_MAX", lambda n=n: lam(n, (1, 0, 0)), LMAX32)
@@ -291,7 +293,7 @@ GUARD_CASES: dict[str, list[Case]] = {
         Case("wo on the horizon: 0", lambda: pdf("ggx", (1, 0, 0), Z, sampler="vndf"), 0.0),
         Case("wo . wm = 0: 0", lambda: pdf("ggx", Z, (1, 0, 0), sampler="vndf"), 0.0)],
     "pdf-dcos-below": [Case("wm below the horizon: 0", lambda: pdf("ggx", Z, (0, 0.6, -0.8)), 0.0)],
-    # --- wpt/ndf/ggx.py
+    # --- wpt/core/ndf/ggx.py
     "ggx-d-grazing": [Case("cos^4 < 1e-16 (cos = 1e-5): D = 0", lambda: d("ggx", unit(1, 0, 1e-5)), 0.0),
                       Case("below the horizon: D = 0", lambda: d("ggx", (0, 0.6, -0.8)), 0.0)],
     "ggx-lambda-horizon": [Case("Lambda on the horizon = LAMBDA_MAX", lambda: lam("ggx", (1, 0, 0)), LMAX32)],
@@ -317,7 +319,7 @@ GUARD_CASES: dict[str, list[Case]] = {
     "ggx-vndf-degenerate": [Case("wo = +z, u2 = 1: h = 0; the limit of the map, the horizon normal at phi = 2 pi u1",
                                  lambda: sample("ggx", Z, (0.25, 1.0), 0.3, "vndf"),
                                  (0.0, 1.0, 0.0), atol=1e-6)],
-    # --- wpt/ndf/trowbridge_reitz.py
+    # --- wpt/core/ndf/trowbridge_reitz.py
     "tr-d-grazing": [Case("cos^4 < 1e-16: D = 0", lambda: d("trowbridge_reitz", unit(1, 0, 1e-5)), 0.0)],
     "tr-d-cancel": [Case("alpha = 1e-4 at the pole: e = (a^2 - 1) + 1 may round below a^2 (in float32 it was "
                          "exactly 0: D = inf); the max keeps e >= a^2 c^2, D = 1/(pi a^2)",
@@ -331,7 +333,7 @@ GUARD_CASES: dict[str, list[Case]] = {
     "tr-dcos-cos2": [Case("u1 = 2^-24: cos^2 rounds to 1, sin = 0, a unit normal",
                           lambda: sample("trowbridge_reitz", Z, (2.0**-24, 0.3), 0.5),
                           lambda w: is_unit(w) and w[2] > 0.999)],
-    # --- wpt/ndf/beckmann.py
+    # --- wpt/core/ndf/beckmann.py
     "beckmann-d-grazing": [Case("cos^4 < 1e-16: D = 0", lambda: d("beckmann", unit(1, 0, 1e-5), 1.0), 0.0)],
     "beckmann-lambda-normal": [Case("sin = 0: Lambda = 0", lambda: lam("beckmann", Z), 0.0)],
     "beckmann-lambda-horizon": [Case("cos = 0: LAMBDA_MAX", lambda: lam("beckmann", (1, 0, 0)), LMAX32)],
@@ -417,7 +419,7 @@ GUARD_CASES: dict[str, list[Case]] = {
                                                                              1.0, "vndf"), is_unit)],
     "beckmann-vndf-azimuth": [Case("wo = +z (sin = 0): the azimuth defaults to (1, 0), no 0/0",
                                    lambda: sample("beckmann", Z, (0.3, 0.7), 0.5, "vndf"), is_unit)],
-    # --- wpt/ndf/phong.py
+    # --- wpt/core/ndf/phong.py
     "phong-alpha": [Case("alpha = 0 is alpha = 1e-4", lambda: d("phong", Z, 0.0), lambda v: v == d("phong", Z, 1e-4)),
                     Case("alpha = 2 is alpha = 1: D = 1/pi", lambda: d("phong", Z, 2.0), f32(1 / math.pi))],
     "phong-d-below": [Case("below the horizon: 0", lambda: d("phong", (0, 0.6, -0.8)), 0.0)],
@@ -432,7 +434,7 @@ GUARD_CASES: dict[str, list[Case]] = {
     "phong-dcos-s2": [Case("u1 = 1e-38, alpha = 1: sin^2 = -expm1(-87.5) = 1, unit", lambda: sample("phong", Z,
                                                                                             (1e-38, 0.25), 1.0),
                            lambda w: is_unit(w) and w[2] >= 0)],
-    # --- wpt/ndf/gaussian.py
+    # --- wpt/core/ndf/gaussian.py
     "gaussian-d-below": [Case("below the horizon: 0", lambda: d("gaussian", (0, 0.6, -0.8)), 0.0)],
     "gaussian-dcos-u": [Case("u1 = 1.0 samples exactly as u1 = 1 - 2^-24", lambda: sample("gaussian", Z, (1.0, 0.3)),
                              lambda w: np.array_equal(w, sample("gaussian", Z, (BELOW_ONE, 0.3))))],
@@ -455,7 +457,7 @@ GUARD_CASES: dict[str, list[Case]] = {
                                   lambda r: np.allclose(r[0], r[1], rtol=2e-6, atol=0) and r[2][1] > 0)],
     "gaussian-pdf-empty": [Case("a cell whose float32 CDF increment is 0 (alpha = 0.05, far tail): pdf 0",
                                 lambda: pdf("gaussian", Z, _empty_gaussian_cell(), 0.05), 0.0)],
-    # --- wpt/bsdf.py
+    # --- wpt/core/bsdf/__init__.py
     "es-clamp-mu": [Case("plastic at mu_o = 1.0000001 (non-unit wo) evaluates E_s(1)",
                          lambda: bsdf_eval(brdf("plastic", alpha=0.0), (0, 0, f32(1.0000001)), unit(0.3, 0, 0.9)),
                          lambda v: np.allclose(v, bsdf_eval(brdf("plastic", alpha=0.0), Z, unit(0.3, 0, 0.9)),
@@ -530,11 +532,11 @@ GUARD_CASES: dict[str, list[Case]] = {
                                  failed(bsdf_sample(brdf("conductor", alpha=1.0, sampler="vndf"), tuple(wo), tuple(u)))
                                  for wo, u in zip(r[0][:8], r[1][:8])))],
     "coat-albedo-mu0": [Case("E_s at the first node uses mu = 1e-4 (eval is 0 at mu = 0): E_s[0] > 0",
-                             lambda: wpt.bsdf.plastic_row(np.zeros(tables.TAB_WIDTH), "ggx", 0.1, "height-correlated",
+                             lambda: wpt.core.bsdf.plastic_row(np.zeros(tables.TAB_WIDTH), "ggx", 0.1, "height-correlated",
                                                           "vndf", 1.5)[tables.TAB_ES],
                              lambda v: 0.0 < v <= 1.0)],
     "coat-albedo-clip": [Case("coat IOR 1e6 (F ~ 1): E_s stays in [0, 1]",
-                              lambda: wpt.bsdf._coat_albedo("ggx", 0.25, "height-correlated", "vndf", 1e6),
+                              lambda: wpt.core.bsdf._coat_albedo("ggx", 0.25, "height-correlated", "vndf", 1e6),
                               lambda e: bool(np.all(np.isfinite(e)) and np.all((e >= 0) & (e <= 1))))],
 }
 
@@ -593,9 +595,9 @@ def _bad(cells, key):
 
 def test_sweep_covers_every_ndf_sampler_masking_and_kind(sweep):
     cells = sweep["cells"]
-    for name in wpt.ndf.NDFS:
-        for s in wpt.ndf.samplers_for(name):
-            for m in wpt.bsdf.MASKINGS:
+    for name in wpt.core.ndf.NDFS:
+        for s in wpt.core.ndf.samplers_for(name):
+            for m in wpt.core.bsdf.MASKINGS:
                 assert any(c["ndf"] == name and c["sampler"] == s and c["masking"] == m and c["kind"] == "conductor"
                            for c in cells), (name, s, m)
             assert any(c["ndf"] == name and c["sampler"] == s and c["kind"] == "plastic" for c in cells), (name, s)
@@ -621,7 +623,7 @@ def test_sweep_has_no_negative_values_or_invalid_samples(sweep):
 def test_u_equal_one_is_handled_exactly(sweep):
     # microfacet samples at u = 1.0 are valid (test above) and continuous with u = 1 - 2^-24
     assert not _bad(sweep["cells"], "u1_bad"), "\n".join(_bad(sweep["cells"], "u1_bad")[:20])
-    # every microfacet sample cell checked its u = 1.0 rows against the rule of wpt.stability.U1_RULES
+    # every microfacet sample cell checked its u = 1.0 rows against the rule of wpt.analysis.stability.U1_RULES
     for c in sweep["cells"]:
         if c["function"] == "sample":
             assert (c["ndf"], c["sampler"]) in st.U1_RULES and c.get("u1_checked", 0) > 0, c["ndf"]
@@ -638,7 +640,7 @@ def test_float32_within_bounds_of_float64(sweep):
            for c in cells if c["f32_max_ratio"] > 1]
     assert not bad, "\n".join(bad[:10])
     # something was compared in every function of every NDF
-    for name in wpt.ndf.NDFS:
+    for name in wpt.core.ndf.NDFS:
         for f in st.NDF_FUNCS + st.BSDF_FUNCS:
             assert sum(c["compared"] for c in cells if c["ndf"] == name and c["function"] == f) > 0, (name, f)
     # branch mismatches (float32 accepts a sample that float64 rejects, or the other way, where
@@ -702,7 +704,7 @@ def test_delta_rung_has_no_jump(renders):
 
 def test_command_writes_report(tmp_path, capsys):
     from wpt.cli import main
-    from wpt.commands import COMMANDS
+    from wpt.cli import COMMANDS
 
     assert "stability" in COMMANDS
     rc = main(["stability", "--grid", "reduced", "--ndf", "ggx", "--sampler", "vndf", "--masking",
@@ -748,6 +750,6 @@ def test_readme_documents_the_command_and_its_table():
         for flag in action.option_strings:
             if flag.startswith("--") and flag != "--help":
                 assert f"| `{flag}" in section, flag
-    for name in wpt.ndf.NDFS:
+    for name in wpt.core.ndf.NDFS:
         assert f"| {name} |" in section, name
     assert "GUARD_CASES" in section and "# guard:" in section and "microfacet_reference.md" in section

@@ -1,4 +1,4 @@
-"""wpt's own BVH (wpt.accel + wpt.traverse) answers like wp.mesh_query_ray.
+"""wpt's own BVH (wpt.accel.build + wpt.accel.traverse) answers like wp.mesh_query_ray.
 
 Random meshes (with instanced copies, degenerate triangles, a large quad), random rays plus
 rays aimed exactly at vertices and along edges, rays parallel to faces, origins on surfaces and
@@ -17,9 +17,9 @@ import pytest
 import warp as wp
 
 from wpt import _warp
-from wpt.accel import (CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, bounding_balls, build, build_cached, convexity,
+from wpt.accel.build import (CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, bounding_balls, build, build_cached, convexity,
                        cube_cell, cube_cell_centers, surface_walk_data)
-from wpt.traverse import (BALL_CROSSES, BALL_MISS, NOT_TRACED, PACKET, WALK_HIT, Accel, _ball_test, _cube_cell,
+from wpt.accel.traverse import (BALL_CROSSES, BALL_MISS, NOT_TRACED, PACKET, WALK_HIT, Accel, _ball_test, _cube_cell,
                           _leaves_convex, _surface_walk, _walk_start, any_hit, any_hit_skip, closest_hit,
                           closest_hit_packet, closest_hit_slot, insts_of, make_ray, packet_of, skip_after)
 
@@ -158,7 +158,7 @@ def test_renderer_with_wpt_bvh_matches_warp_mesh():
     """The same samples traced with either ray caster: identical random streams, so the images
     differ only where a ray's hit differs by rounding (a handful of pixels, if any)."""
     from wpt import scene as S
-    from wpt.render import Renderer
+    from wpt.render.renderer import Renderer
 
     sc = S.with_resolution(S.default_ladder("ggx", (0.2, 0.8), spp=4), 64, 32)
     imgs = {}

@@ -1,0 +1,1 @@
+"""The shading core: NDFs, material kinds, tables and the shared shading maths (Warp functions)."""

@@ -1,0 +1,1 @@
+"""Files: EXR/PNG images, and wpt's disk cache."""

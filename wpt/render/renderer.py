@@ -1,0 +1,386 @@
+"""The renderer: uploads a :class:`wpt.scene.spec.SceneSpec` to Warp and runs the path-tracing kernel.
+
+Warp runs one CPU launch on one thread, so the image is split into chunks of pixels that a thread
+pool launches concurrently (the GIL is released during a launch). Samples are drawn in fixed
+passes of :data:`PASS_SPP`; sample ``s`` of pixel ``p`` always uses the random stream
+``rand_init(seed, p * spp + s)``, so the image is bit-identical for any number of threads.
+
+Progressive use (convergence studies)::
+
+    r = Renderer(scene, spp_stride=1024)
+    r.add_samples(0, 1); r.add_samples(1, 2); r.add_samples(2, 4)  # cumulative
+    img = r.image()
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from wpt import _warp
+
+from wpt.core import tables
+from wpt.core.bsdf import KIND_CONDUCTOR, KIND_DIFFUSE, KIND_PLASTIC, M_WIDTH, material_record, material_row
+from wpt.errors import WptError
+from wpt.core.ndf import NDFS, bundle
+from wpt.core.shading import DELTA_ALPHA
+from wpt.scene.spec import SceneSpec
+
+ACCELS = ("auto", "wpt", "warp")
+#: Ray casting per device for accel="auto": wpt's two-level BVH (wpt.accel.build / wpt.accel.traverse) or
+#: Warp's wp.Mesh BVH. On the CPU wpt's renders the default ladder about 2x faster (camera-ray
+#: packets, skipping the convex mesh a ray leaves, instancing; benchmarks/bench_ladder.py); on
+#: CUDA Warp's GPU BVH is kept (wpt's traversal is not tuned for GPUs).
+DEFAULT_ACCEL = {"cpu": "wpt", "cuda": "warp"}
+PASS_SPP = 8
+CHUNK_PIXELS = 4096
+_KIND_IDS = {"conductor": KIND_CONDUCTOR, "plastic": KIND_PLASTIC, "diffuse": KIND_DIFFUSE}
+_kernel_cache: dict = {}
+_kernel_lock = threading.Lock()
+
+
+@dataclass
+class RenderResult:
+    """A rendered image (H, W, 3) float32 linear radiance, with timings and diagnostics."""
+
+    image: np.ndarray
+    seconds: float
+    compile_seconds: float
+    spp: int
+    bad_samples: int = 0
+    variance: np.ndarray | None = None  # per-pixel sample variance of each channel
+    rays: int = 0
+
+
+def _devices_available():
+    _warp.init()
+    return [str(d) for d in wp.get_devices()]
+
+
+def check_device(device: str) -> str:
+    if device not in ("cpu", "cuda"):
+        raise WptError(f"unknown device {device!r} (choose from: cpu, cuda)")
+    if device == "cuda" and not any(d.startswith("cuda") for d in _devices_available()):
+        raise WptError("device 'cuda' requested but no CUDA device is available (use --device cpu)")
+    return device
+
+
+def scene_config(scene: SceneSpec):
+    """(ndf names, kind ids, has_area, has_env): what the scene's kernel must contain."""
+    ndfs = tuple(n for n in NDFS if any(m.ndf == n and m.kind != "diffuse" for m in scene.materials))
+    kinds = tuple(sorted({_KIND_IDS[m.kind] for m in scene.materials}))
+    has_area = len(scene.area_lights) > 0
+    has_env = any(c > 0 for c in scene.env_radiance)
+    return ndfs, kinds, has_area, has_env
+
+
+#: trace the camera rays of a pixel's pass as one packet (wpt's BVH; see wpt.render.kernel)
+CAMERA_PACKETS = True
+#: and test a packet against its pixel's list of triangles instead of walking the BVH
+#: (wpt.accel.pixel_lists; False: every packet walks the BVH, the same hits)
+CAMERA_LISTS = True
+
+
+def get_kernel(config, own_accel: bool = True):
+    """The path-tracing kernel for a scene configuration (built once per process)."""
+    from wpt.render.kernel import make_path_kernel
+
+    key = (config, own_accel, CAMERA_PACKETS)
+    with _kernel_lock:
+        if key not in _kernel_cache:
+            ndfs, kinds, has_area, has_env = config
+            _kernel_cache[key] = make_path_kernel([bundle(n) for n in ndfs], kinds, has_area, has_env, own_accel,
+                                                  CAMERA_PACKETS)
+        return _kernel_cache[key]
+
+
+def _camera(scene: SceneSpec):
+    """(origin, forward, right, up, tan(fov_x / 2)): wpt.scene.camera.camera_basis, checked."""
+    from wpt.scene.camera import camera_basis
+
+    c = scene.camera
+    f = np.asarray(c.target, float) - np.asarray(c.origin, float)
+    if np.linalg.norm(np.cross(f / np.linalg.norm(f), np.asarray(c.up, float))) == 0:
+        raise WptError("camera 'up' is parallel to the viewing direction")
+    return camera_basis(c)
+
+
+class Renderer:
+    """A scene uploaded to Warp with its kernel; accumulates samples progressively."""
+
+    def __init__(self, scene: SceneSpec, *, threads: int | None = None, device: str = "cpu",
+                 spp_stride: int | None = None, accel: str = "auto"):
+        _warp.init()
+        self.scene = scene
+        self.device = check_device(device)
+        if accel not in ACCELS:
+            raise WptError(f"unknown accel {accel!r} (choose from: {', '.join(ACCELS)})")
+        # "auto": the faster one as measured by benchmarks/bench_raycast.py and bench_ladder.py
+        self.accel = DEFAULT_ACCEL[self.device] if accel == "auto" else accel
+        self.threads = max(1, int(threads or os.cpu_count() or 1))
+        self.spp_stride = int(spp_stride or scene.spp)
+        self.width, self.height = scene.camera.width, scene.camera.height
+        self.npix = self.width * self.height
+        self.config = scene_config(scene)
+        self.kernel = get_kernel(self.config, self.accel == "wpt")
+        self._upload()
+        self.spp_done = 0
+        self.render_seconds = 0.0
+        t = time.perf_counter()
+        wp.load_module(self.kernel.module, device=self.device)
+        self.compile_seconds = time.perf_counter() - t
+
+    def _upload(self):
+        s, dev = self.scene, self.device
+        ndfs = self.config[0]
+        verts, faces, norms, fmat = [], [], [], []
+        parts = []  # (vertices, faces local to the mesh) in global face order, for wpt.accel.build
+        base = 0
+        for obj in s.objects:
+            v = np.asarray(obj.vertices, np.float64)
+            verts.append(v)
+            norms.append(np.asarray(obj.normals, np.float64))
+            faces.append(np.asarray(obj.faces, np.int64) + base)
+            parts.append((v, np.asarray(obj.faces, np.int64)))
+            fmat.append(np.full(len(obj.faces), obj.material, np.int32))
+            base += len(v)
+        lp0, le1, le2, ln, lle, larea = [], [], [], [], [], []
+        for light in s.area_lights:
+            v = np.asarray(light.vertices, np.float64)
+            f = np.asarray(light.faces, np.int64)
+            p0, p1, p2 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+            cr = np.cross(p1 - p0, p2 - p0)
+            area = 0.5 * np.linalg.norm(cr, axis=1)
+            n = cr / np.maximum(2 * area, 1e-30)[:, None]
+            k0 = sum(len(a) for a in larea)
+            verts.append(v)
+            norms.append(np.repeat(n[:1], len(v), 0) if len(n) else np.zeros_like(v))
+            faces.append(f + base)
+            parts.append((v, f))
+            fmat.append(-1 - (k0 + np.arange(len(f), dtype=np.int32)))
+            base += len(v)
+            lp0.append(p2), le1.append(p0 - p2), le2.append(p1 - p2), ln.append(n)
+            lle.append(np.tile(np.asarray(light.radiance, float), (len(f), 1)))
+            larea.append(area)
+        V = np.concatenate(verts).astype(np.float32)
+        F = np.concatenate(faces).astype(np.int32)
+        P = V[F]
+        fn = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+        fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
+        fmat = np.concatenate(fmat).astype(np.int32)
+        if self.accel == "wpt":
+            from wpt.accel.build import build_cached
+
+            self.accel_data = ad = build_cached(parts)
+            self.acc = ad.upload(dev)
+            self.mesh = None
+            self.mesh_id = wp.uint64(0)
+            # shading data per triangle slot (shared by the instances of one shape; taken from
+            # the first instance's mesh, so only that copy's normals are ever read) and the
+            # material per instance (a light's: -1 - its first emitter, see kernels.material_of)
+            face0 = np.concatenate([[0], np.cumsum([len(f) for _, f in parts])])
+            slot_face = np.zeros(len(ad.tri_face), np.int64)
+            for j in range(len(ad.inst_mesh) - 1, -1, -1):
+                i = int(ad.inst_mesh[j])
+                n = len(parts[i][1])
+                slot_face[ad.inst_tri0[j]:ad.inst_tri0[j] + n] = face0[i] + ad.tri_face[ad.inst_tri0[j]:ad.inst_tri0[j] + n]
+            F, fn = F[slot_face], fn[slot_face]
+            fmat = fmat[face0[ad.inst_mesh]]
+        else:
+            from wpt.accel.traverse import Accel
+
+            self.mesh = wp.Mesh(points=wp.array(V, dtype=wp.vec3, device=dev), indices=wp.array(F.reshape(-1), dtype=int, device=dev))
+            self.mesh_id = self.mesh.id
+            self.acc = Accel()
+        # per face (slot): its corners' vertex normals and its winding normal, one record, so that
+        # a hit's shading frame takes one indexed read instead of face -> vertices -> normals
+        shade = np.concatenate([np.concatenate(norms)[F], fn[:, None, :]], axis=1)
+        self.face_shade = wp.array(shade.astype(np.float32), dtype=wp.vec3, device=dev)
+        self.face_mat = wp.array(fmat, dtype=int, device=dev)
+
+        recs, rows, delta = [], [], []
+        for m in s.materials:
+            idx = ndfs.index(m.ndf) if m.ndf in ndfs else 0
+            recs.append(material_record(m.kind, idx, m.alpha, m.sampler, m.masking, m.fresnel, m.eta, m.k, m.base, m.coat_ior))
+            rows.append(material_row(m.kind, m.ndf, m.alpha, m.masking, m.sampler, m.coat_ior))
+            delta.append(1 if (m.kind == "conductor" and m.alpha < DELTA_ALPHA) else 0)
+        self.mats = wp.array(np.asarray(recs, np.float32).reshape(-1, M_WIDTH), dtype=float, device=dev)
+        self.tab = wp.array(np.asarray(rows, np.float32).reshape(-1, tables.TAB_WIDTH), dtype=float, device=dev)
+        self.mat_delta = wp.array(np.asarray(delta, np.int32), dtype=int, device=dev)
+
+        def arr(lst, shape=3):
+            a = np.concatenate(lst).astype(np.float32) if lst else np.zeros((1, shape), np.float32)
+            return wp.array(a, dtype=wp.vec3, device=dev)
+
+        self.light_p0, self.light_e1, self.light_e2 = arr(lp0), arr(le1), arr(le2)
+        self.light_n, self.light_le = arr(ln), arr(lle)
+        areas = np.concatenate(larea) if larea else np.zeros(0)
+        cdf = np.concatenate([[0.0], np.cumsum(areas)])
+        self.light_area = float(cdf[-1])
+        self.light_cdf = wp.array(cdf.astype(np.float32), dtype=float, device=dev)
+        self.cam = _camera(s)
+        # the camera packets' per-pixel triangle lists (wpt.accel.pixel_lists); span count -1: walk the BVH
+        from wpt.accel.pixel_lists import CAND_DTYPE, pixel_lists_cached
+        from wpt.accel.traverse import Cand
+
+        span = np.array([[0, -1]], np.int32)
+        cand = np.zeros(1, CAND_DTYPE)
+        if self.accel == "wpt" and CAMERA_PACKETS and CAMERA_LISTS:
+            self.pixel_lists = pl = pixel_lists_cached(self.accel_data, *self.cam, self.width, self.height)
+            span, cand = pl.span, (pl.cand if len(pl.cand) else cand)
+        elif self.accel == "wpt" and CAMERA_PACKETS:
+            span = np.tile(span, (self.npix, 1))
+        self.pix_span = wp.array(span, dtype=wp.vec2i, device=dev)
+        self.pix_cand = wp.array(cand.view(Cand.numpy_dtype()), dtype=Cand, device=dev)
+        self.accum = wp.zeros(self.npix, dtype=wp.vec3, device=dev)
+        self.accum2 = wp.zeros(self.npix, dtype=wp.vec3, device=dev)
+        self.bad = wp.zeros(self.npix, dtype=int, device=dev)
+        self.rays = wp.zeros(self.npix, dtype=wp.int64, device=dev)
+
+    def _launch(self, offset: int, count: int, s0: int, s1: int):
+        s, (o, f, r, u, th) = self.scene, self.cam
+        wp.launch(
+            self.kernel,
+            dim=count,
+            inputs=[
+                self.acc, self.mesh_id, self.face_shade, self.face_mat, self.mats, self.tab, self.mat_delta,
+                self.light_p0, self.light_e1, self.light_e2, self.light_n, self.light_le, self.light_cdf,
+                self.light_area, wp.vec3(*s.env_radiance), wp.vec3(*o), wp.vec3(*f), wp.vec3(*r), wp.vec3(*u),
+                th, self.width, self.height, offset, s0, s1, self.spp_stride, int(s.seed), int(s.max_depth),
+                int(s.rr_depth), self.accum, self.accum2, self.bad, self.rays, self.pix_span,
+                wp.uint64(self.pix_cand.ptr or 0),
+            ],
+            device=self.device,
+        )
+
+    def add_samples(self, s_begin: int, s_end: int, progress=None):
+        """Accumulate samples [s_begin, s_end) of every pixel (in passes of PASS_SPP)."""
+        if s_begin != self.spp_done:
+            raise ValueError(f"samples must be added in order: have {self.spp_done}, asked from {s_begin}")
+        if s_end > self.spp_stride:
+            raise ValueError(f"spp_stride {self.spp_stride} is smaller than the samples asked ({s_end})")
+        t0 = time.perf_counter()
+        chunks = [(o, min(CHUNK_PIXELS, self.npix - o)) for o in range(0, self.npix, CHUNK_PIXELS)]
+        cuts = sorted({s_begin, s_end, *range(PASS_SPP * (s_begin // PASS_SPP + 1), s_end, PASS_SPP)})
+        passes = list(zip(cuts[:-1], cuts[1:]))
+        total = len(passes) * len(chunks)
+        done = [0]
+        lock = threading.Lock()
+
+        def work(job):
+            (a, b), (off, cnt) = job
+            self._launch(off, cnt, a, b)
+            if progress is not None:
+                with lock:
+                    done[0] += 1
+                    progress(done[0], total)
+
+        jobs = [(p, c) for p in passes for c in chunks]
+        if self.device != "cpu":
+            for a, b in passes:
+                self._launch(0, self.npix, a, b)
+            wp.synchronize_device(self.device)
+        elif self.threads == 1:
+            for j in jobs:
+                work(j)
+        else:
+            self._run_ordered(jobs, len(chunks), work)
+        self.spp_done = s_end
+        self.render_seconds += time.perf_counter() - t0
+
+    def _run_ordered(self, jobs, n_chunks: int, work):
+        """Run the (pass, chunk) jobs, listed pass by pass, on the thread pool with no barrier
+        between passes: a thread takes the next job and runs it once that chunk's previous pass
+        is done (nearly always already; that keeps each pixel's sum in pass order, so the image
+        does not depend on the thread count), so threads idle only at the end of the call, not
+        at the end of every pass. A failed launch stops the others and is raised."""
+        lock = threading.Lock()
+        cond = threading.Condition()
+        done = [0] * n_chunks  # passes finished per chunk
+        failed = []
+        queue = iter(enumerate(jobs))
+
+        def worker():
+            while True:
+                with lock:
+                    item = next(queue, None)
+                if item is None or failed:
+                    return
+                i, job = item
+                c, p = i % n_chunks, i // n_chunks
+                with cond:
+                    cond.wait_for(lambda: done[c] == p or bool(failed))
+                if failed:
+                    return
+                try:
+                    work(job)
+                except BaseException as exc:  # noqa: BLE001 - handed to the caller below
+                    with cond:
+                        failed.append(exc)
+                        cond.notify_all()
+                    return
+                with cond:
+                    done[c] += 1
+                    cond.notify_all()
+
+        with ThreadPoolExecutor(self.threads) as pool:
+            for f in [pool.submit(worker) for _ in range(self.threads)]:
+                f.result()
+        if failed:
+            raise failed[0]
+
+    def image(self) -> np.ndarray:
+        n = max(self.spp_done, 1)
+        return (self.accum.numpy() / n).reshape(self.height, self.width, 3).astype(np.float32)
+
+    def variance(self) -> np.ndarray:
+        """Per-pixel unbiased sample variance of each channel (H, W, 3)."""
+        n = self.spp_done
+        mean = self.accum.numpy() / max(n, 1)
+        var = (self.accum2.numpy() - n * mean * mean) / max(n - 1, 1)
+        return np.maximum(var, 0).reshape(self.height, self.width, 3).astype(np.float32)
+
+    def bad_samples(self) -> int:
+        """Samples dropped because their value was not finite (NaN/Inf)."""
+        return int(self.bad.numpy().sum())
+
+    def ray_count(self) -> int:
+        """Rays cast so far (closest-hit and shadow rays)."""
+        return int(self.rays.numpy().sum())
+
+
+class ProgressBar:
+    """A one-line progress bar on stderr."""
+
+    def __init__(self, label: str = "render", stream=None):
+        self.label, self.stream, self.t0 = label, stream or sys.stderr, time.perf_counter()
+        self.last = -1
+
+    def __call__(self, done: int, total: int):
+        pct = int(100 * done / max(total, 1))
+        if pct == self.last:
+            return
+        self.last = pct
+        bar = "#" * (pct // 4)
+        el = time.perf_counter() - self.t0
+        self.stream.write(f"\r{self.label} [{bar:<25}] {pct:3d}% {el:6.1f} s")
+        if done >= total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def render(scene: SceneSpec, *, threads: int | None = None, device: str = "cpu", progress: bool = False,
+           accel: str = "auto") -> RenderResult:
+    """Render ``scene.spp`` samples per pixel with ``scene.seed``; see :class:`Renderer`."""
+    if scene.spp <= 0:
+        raise WptError(f"spp must be positive, got {scene.spp}")
+    r = Renderer(scene, threads=threads, device=device, accel=accel)
+    r.add_samples(0, scene.spp, progress=ProgressBar(scene.name) if progress else None)
+    return RenderResult(r.image(), r.render_seconds, r.compile_seconds, scene.spp, r.bad_samples(), r.variance(), r.ray_count())

@@ -456,37 +456,6 @@ def test_left_sphere_sharper_than_right():
     assert np.var(left) > 2.0 * np.var(right), (np.var(left), np.var(right))
 
 
-# ------------------------------------------------------------------------------------------
-# README and CI stay in step with the code
-# ------------------------------------------------------------------------------------------
-
-
-def readme_quick_start() -> list[str]:
-    text = (ROOT / "README.md").read_text()
-    section = text.split("## Quick start", 1)[1].split("\n## ", 1)[0]
-    block = section.split("```sh\n", 1)[1].split("```", 1)[0]
-    return [line for line in block.splitlines() if line.strip()]
-
-
-def test_readme_quick_start_is_two_commands_and_ci_runs_the_second():
-    first, second = readme_quick_start()
-    assert first == "python3 -m venv .venv && .venv/bin/pip install -e . && .venv/bin/wpt render"
-    assert second == "python3 -m venv .venv && .venv/bin/pip install -e '.[test]' && .venv/bin/python -m pytest -q"
-    ci = (ROOT / ".ci" / "run").read_text().splitlines()
-    assert ci[0] == "#!/usr/bin/env bash" and "set -euo pipefail" in ci
-    assert second in ci
-    assert os.access(ROOT / ".ci" / "run", os.X_OK)
-
-
-def test_readme_documents_every_flag():
-    text = (ROOT / "README.md").read_text()
-    section = text.split("## `wpt render`", 1)[1].split("\n## ", 1)[0]
-    for action in render_actions():
-        for flag in action.option_strings:
-            if flag.startswith("--") and flag != "--help":
-                assert f"| `{flag}" in section, flag
-
-
 def test_accel_is_passed_and_checked(tmp_path, capsys, fake_render):
     rc, out, err = run(["render", *TINY_ARGS, "--accel", "warp", "--out", str(tmp_path)], capsys)
     assert rc == 0, err

@@ -355,19 +355,3 @@ def test_help_mentions_noise_assumption_and_flip(capsys):
     assert "independent" in text and "FLIP" in text
     if not cmp.flip_available():
         assert "flip-evaluator is not installed" in text
-
-
-def test_readme_documents_every_compare_flag():
-    import argparse
-    from pathlib import Path
-
-    from wpt.cli import build_parser
-
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    section = text.split("## Comparing with other renderers", 1)[1].split("\n## ", 1)[0]
-    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
-    for action in sub.choices["compare"]._actions:
-        for flag in action.option_strings:
-            if flag.startswith("--") and flag != "--help":
-                assert f"`{flag}" in section or f"[{flag}" in section, flag
-    assert "independent" in section and "mi.load_dict" in section and "fov_axis" in section

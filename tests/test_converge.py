@@ -504,20 +504,3 @@ def test_cli_self_reference_is_cached_and_reused(tmp_path, capsys):
     rc, _, err = run_cli(argv[:-6] + ["--reference", str(cached[0]), "--resolution", "16x16", "--out", str(tmp_path)],
                          capsys)
     assert rc == 0, err
-
-
-def test_readme_documents_every_flag_and_the_command():
-    from wpt.cli import build_parser
-
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    section = text.split("## Error against run time", 1)[1].split("\n## ", 1)[0]
-    sub = next(a for a in build_parser()._actions if a.dest == "command").choices["converge"]
-    for action in sub._actions:
-        for flag in action.option_strings:
-            if flag.startswith("--") and flag != "--help":
-                assert flag in section, flag
-        if action.option_strings and action.dest != "help":
-            assert action.help and action.help.endswith("."), action.option_strings
-    assert "wpt converge --ndf ggx,beckmann --resolution 576x128 --spp 1:256" in section
-    figure = "docs/figures/converge_ggx+beckmann_r0.1-0.9x9_hc_furnace_1-256spp_s0_576x128.png"
-    assert figure in section and (Path(__file__).resolve().parents[1] / figure).stat().st_size < 300_000

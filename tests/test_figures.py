@@ -211,22 +211,3 @@ def test_sheet_columns_sit_on_the_spheres():
     assert np.allclose(np.diff(xs), np.diff(xs)[0]) and xs[0] + xs[-1] == pytest.approx(768.0)
     img = sheet.compose_sheet([np.zeros((256, 768, 3))] * 2, ["phong", "ggx"], ["r = 0", "r = 1"], xs[::5])
     assert img.shape[1] == (5 * 6 - 1) * 2 + 16 + 768 + 4  # 2x labels at this size
-
-
-def test_readme_documents_the_figure_commands():
-    import argparse
-    from pathlib import Path
-
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    section = text.split("\n## Figures", 1)[1].split("\n## ", 1)[0]
-    sub = next(a for a in cli.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
-    for name in ("curves", "heightfield"):
-        for action in sub.choices[name]._actions:
-            for flag in action.option_strings:
-                if flag.startswith("--") and flag != "--help":
-                    assert f"| `{flag}" in section, (name, flag)
-    assert "wpt:rows_ndf" in section
-    for png in ("curves_all_r0.5_unnormalized", "heightfield_gaussian_r0.5_c4_n512_s0",
-                "heightfield_uniform_r0.5_c0_n512_s0", "sheet_ladder_all_r0.0-1.0x6_gold_dcos+vndf_hc_64spp_s0_384x96"):
-        path = Path(__file__).resolve().parents[1] / "docs" / "figures" / f"{png}.png"
-        assert f"(docs/figures/{png}.png)" in section and path.is_file() and path.stat().st_size < 300_000

@@ -490,15 +490,3 @@ def test_unreadable_binary_mesh(tmp_path):
     (tmp_path / "tetra.ply").write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 99\n\x00\x01")
     with pytest.raises(WptError, match="tetra.ply"):
         sc.load_scene(write(tmp_path, MESH_SCENE.format(file="tetra.ply")))
-
-
-def test_readme_documents_every_scene_key():
-    text = (ROOT / "README.md").read_text()
-    section = text.split("## Scene files", 1)[1].split("\n## ", 1)[0]
-    keys = [f"camera.{k}" for k in sc._CAMERA_KEYS] + [f"render.{k}" for k in sc._RENDER_KEYS]
-    keys += [f"environment.{k}" for k in sc._ENV_KEYS] + [f"ladder.{k}" for k in sc._LADDER_KEYS]
-    keys += [f"materials.NAME.{k}" for k in sc._MATERIAL_KEYS]
-    keys += [f"lights.{k}" for t in sc._LIGHT_KEYS.values() for k in t]
-    keys += [f"objects.{k}" for t in sc._OBJECT_KEYS.values() for k in t]
-    for key in keys:
-        assert f"| `{key}` |" in section, key

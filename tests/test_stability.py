@@ -736,20 +736,3 @@ def test_command_rejects_bad_arguments(tmp_path, capsys, argv, text):
     err = capsys.readouterr().err
     assert rc == 2 and text in err and err.count("\n") == 1, err
     assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
-
-
-def test_readme_documents_the_command_and_its_table():
-    import argparse
-
-    from wpt.cli import build_parser
-
-    text = (ROOT / "README.md").read_text()
-    section = text.split("## Numerical stability", 1)[1].split("\n## ", 1)[0]
-    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
-    for action in sub.choices["stability"]._actions:
-        for flag in action.option_strings:
-            if flag.startswith("--") and flag != "--help":
-                assert f"| `{flag}" in section, flag
-    for name in wpt.core.ndf.NDFS:
-        assert f"| {name} |" in section, name
-    assert "GUARD_CASES" in section and "# guard:" in section and "microfacet_reference.md" in section

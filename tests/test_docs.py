@@ -1,0 +1,196 @@
+"""The documentation stays in step with the code: README.md's quick start is what CI runs, every
+flag of every subcommand and every scene-file key is documented in docs/reference.md, the reports
+hold their commands, tables and figures, README.md stays a short guide, and no document cites a
+file outside the repository."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import pkgutil
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from wpt.cli import build_parser
+from wpt.names import NDFS
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+FIGURES = DOCS / "figures"
+
+
+def read(name: str) -> str:
+    return (ROOT / name).read_text(encoding="utf-8")
+
+
+def section(text: str, heading: str) -> str:
+    """The part of ``text`` from the level-2 ``heading`` to the next level-2 heading."""
+    assert f"\n{heading}\n" in f"\n{text}", f"no section {heading!r}"
+    return f"\n{text}".split(f"\n{heading}\n", 1)[1].split("\n## ", 1)[0]
+
+
+def subcommand(name: str) -> argparse.ArgumentParser:
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return sub.choices[name]
+
+
+def long_flags(name: str) -> list[str]:
+    return [flag for action in subcommand(name)._actions for flag in action.option_strings
+            if flag.startswith("--") and flag != "--help"]
+
+
+def reference_section(name: str) -> str:
+    return section(read("docs/reference.md"), f"## `wpt {name}`")
+
+
+def documents() -> list[Path]:
+    """README.md and the Markdown files under docs/ (the tracked ones where git can tell)."""
+    try:
+        out = subprocess.run(["git", "ls-files", "README.md", "docs"], cwd=ROOT, capture_output=True,
+                             text=True, check=True).stdout.split()
+        tracked = [ROOT / p for p in out if p.endswith(".md")]
+    except (OSError, subprocess.CalledProcessError):
+        tracked = []
+    found = [ROOT / "README.md", *sorted(DOCS.glob("*.md"))]
+    return sorted(set(tracked) | set(found))
+
+
+# ------------------------------------------------------------------------------------------
+# README.md: the quick start and its size
+# ------------------------------------------------------------------------------------------
+
+
+def readme_quick_start() -> list[str]:
+    block = section(read("README.md"), "## Quick start").split("```sh\n", 1)[1].split("```", 1)[0]
+    return [line for line in block.splitlines() if line.strip()]
+
+
+def test_readme_quick_start_is_two_commands_and_ci_runs_the_second():
+    first, second = readme_quick_start()
+    assert first == "python3 -m venv .venv && .venv/bin/pip install -e . && .venv/bin/wpt render"
+    assert second == "python3 -m venv .venv && .venv/bin/pip install -e '.[test]' && .venv/bin/python -m pytest -q"
+    ci = (ROOT / ".ci" / "run").read_text().splitlines()
+    assert ci[0] == "#!/usr/bin/env bash" and "set -euo pipefail" in ci
+    assert second in ci
+    assert os.access(ROOT / ".ci" / "run", os.X_OK)
+
+
+def test_readme_is_a_short_guide():
+    text = read("README.md")
+    assert len(text.splitlines()) <= 300
+    for heading in ("## Python API", "## Adding an NDF", "## Adding a material kind", "## Layout of the package",
+                    "## Testing"):
+        assert f"\n{heading}\n" in text, heading
+    for name in ("render", "compare", "converge", "curves", "heightfield", "stability"):
+        assert f"`wpt {name}" in text, name
+    for page in ("reference", "model", "comparing", "convergence", "stability", "figures", "performance"):
+        assert f"(docs/{page}.md" in text, page
+    picture = re.search(r"!\[[^\]]*\]\((docs/figures/[^)]+\.png)\)", text)
+    assert picture and (ROOT / picture.group(1)).is_file()
+
+
+# ------------------------------------------------------------------------------------------
+# docs/reference.md: every flag, every scene key
+# ------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["render", "compare", "converge", "curves", "heightfield", "stability"])
+def test_reference_documents_every_flag(name):
+    text = reference_section(name)
+    for flag in long_flags(name):
+        assert f"| `{flag}" in text, (name, flag)
+
+
+def test_every_converge_flag_has_help_ending_in_a_period():
+    for action in subcommand("converge")._actions:
+        if action.option_strings and action.dest != "help":
+            assert action.help and action.help.endswith("."), action.option_strings
+
+
+def _scene_keys(name: str):
+    """A key table of the scene loader, wherever in the ``wpt.scene`` package it lives."""
+    import wpt.scene
+
+    if hasattr(wpt.scene, name):
+        return getattr(wpt.scene, name)
+    for info in pkgutil.iter_modules(wpt.scene.__path__, "wpt.scene."):
+        mod = importlib.import_module(info.name)
+        if hasattr(mod, name):
+            return getattr(mod, name)
+    raise AssertionError(f"no {name} in wpt.scene")
+
+
+def test_reference_documents_every_scene_key():
+    text = section(read("docs/reference.md"), "## Scene files")
+    keys = [f"camera.{k}" for k in _scene_keys("_CAMERA_KEYS")] + [f"render.{k}" for k in _scene_keys("_RENDER_KEYS")]
+    keys += [f"environment.{k}" for k in _scene_keys("_ENV_KEYS")] + [f"ladder.{k}" for k in _scene_keys("_LADDER_KEYS")]
+    keys += [f"materials.NAME.{k}" for k in _scene_keys("_MATERIAL_KEYS")]
+    keys += [f"lights.{k}" for t in _scene_keys("_LIGHT_KEYS").values() for k in t]
+    keys += [f"objects.{k}" for t in _scene_keys("_OBJECT_KEYS").values() for k in t]
+    for key in keys:
+        assert f"| `{key}` |" in text, key
+
+
+# ------------------------------------------------------------------------------------------
+# The reports: commands, tables and figures
+# ------------------------------------------------------------------------------------------
+
+
+def figure_is_small(name: str) -> bool:
+    path = FIGURES / f"{name}.png"
+    return path.is_file() and path.stat().st_size < 300_000
+
+
+def test_comparing_holds_the_noise_assumption_and_the_mitsuba_setup():
+    text = read("docs/comparing.md")
+    assert "independent" in text and "mi.load_dict" in text and "fov_axis" in text
+
+
+def test_convergence_holds_the_command_and_its_figure():
+    text = read("docs/convergence.md")
+    assert "wpt converge --ndf ggx,beckmann --resolution 576x128 --spp 1:256" in text
+    figure = "converge_ggx+beckmann_r0.1-0.9x9_hc_furnace_1-256spp_s0_576x128"
+    assert f"(figures/{figure}.png)" in text and figure_is_small(figure)
+
+
+def test_figures_hold_the_sheet_metadata_and_the_pictures():
+    text = read("docs/figures.md")
+    assert "wpt:rows_ndf" in text
+    for png in ("curves_all_r0.5_unnormalized", "heightfield_gaussian_r0.5_c4_n512_s0",
+                "heightfield_uniform_r0.5_c0_n512_s0", "sheet_ladder_all_r0.0-1.0x6_gold_dcos+vndf_hc_64spp_s0_384x96"):
+        assert f"(figures/{png}.png)" in text and figure_is_small(png), png
+
+
+def test_stability_holds_its_table_and_the_guards():
+    text = read("docs/stability.md")
+    for name in NDFS:
+        assert f"| {name} |" in text, name
+    assert "GUARD_CASES" in text and "# guard:" in text
+
+
+# ------------------------------------------------------------------------------------------
+# Links and citations
+# ------------------------------------------------------------------------------------------
+
+
+def test_no_document_cites_a_file_outside_the_repository():
+    for path in documents():
+        text = path.read_text(encoding="utf-8")
+        for word in ("microfacet_reference", "../shared"):
+            assert word not in text, (path.name, word)
+
+
+LINK = re.compile(r"\]\(([^)\s]+)\)")
+
+
+def test_relative_links_resolve_inside_the_repository():
+    for path in documents():
+        for target in LINK.findall(path.read_text(encoding="utf-8")):
+            if re.match(r"[a-z]+:", target) or target.startswith("#"):
+                continue
+            file = (path.parent / target.split("#", 1)[0]).resolve()
+            assert file.is_relative_to(ROOT) and file.exists(), (path.name, target)

@@ -187,10 +187,21 @@ def test_no_document_cites_a_file_outside_the_repository():
 LINK = re.compile(r"\]\(([^)\s]+)\)")
 
 
+def anchors(path: Path) -> set[str]:
+    """GitHub's anchors of a Markdown file's headings: lower case, punctuation dropped, spaces as
+    hyphens."""
+    text = re.sub(r"```.*?```", "", path.read_text(encoding="utf-8"), flags=re.S)
+    heads = re.findall(r"^#+ (.+)$", text, flags=re.M)
+    return {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-") for h in heads}
+
+
 def test_relative_links_resolve_inside_the_repository():
     for path in documents():
         for target in LINK.findall(path.read_text(encoding="utf-8")):
-            if re.match(r"[a-z]+:", target) or target.startswith("#"):
+            if re.match(r"[a-z]+:", target):
                 continue
-            file = (path.parent / target.split("#", 1)[0]).resolve()
+            name, _, anchor = target.partition("#")
+            file = (path.parent / name).resolve() if name else path
             assert file.is_relative_to(ROOT) and file.exists(), (path.name, target)
+            if anchor and file.suffix == ".md":
+                assert anchor in anchors(file), (path.name, target)

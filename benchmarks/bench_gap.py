@@ -97,8 +97,8 @@ def packet_table(runs: int = 5):
     import bench_raycast as B
 
     from wpt.accel.build import build_cached
-    from wpt.scene.camera import camera_basis
     from wpt.accel.pixel_lists import pixel_lists_cached
+    from wpt.scene.camera import camera_basis
 
     _warp.init()
     scene, meshes = B.ladder_geometry()

@@ -36,9 +36,18 @@ import warp as wp
 from wpt import _warp
 from wpt import scene as S
 from wpt.accel.build import build_cached
+from wpt.accel.traverse import (
+    NOT_TRACED,
+    PACKET,
+    Accel,
+    any_hit,
+    closest_hit,
+    closest_hit_packet,
+    insts_of,
+    packet_of,
+    tris_of,
+)
 from wpt.scene.camera import camera_rays
-from wpt.accel.traverse import (NOT_TRACED, PACKET, Accel, any_hit, closest_hit, closest_hit_packet, insts_of, packet_of,
-                          tris_of)
 
 
 @wp.kernel(enable_backward=False)

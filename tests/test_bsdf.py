@@ -13,13 +13,16 @@ import zlib
 
 import numpy as np
 import pytest
-
 import quadrature_reference as ref
-import wpt.core.bsdf
+
+import wpt.bsdf
+import wpt.core.bsdf.plastic
 import wpt.core.ndf
+import wpt.names
+import wpt.ndf
 from wpt.analysis.chi2 import chi2_test, mirror
 
-NDFS = wpt.core.ndf.NDFS
+NDFS = wpt.ndf.NDFS
 KINDS = ("conductor", "plastic")
 ALPHAS = (0.05, 0.25, 0.5, 1.0)
 THETAS_O = (0.0, 30.0, 60.0, 85.0)  # degrees
@@ -34,12 +37,12 @@ PLASTIC_BASE = (1.0, 0.8, 0.4)
 def bsdf(kind, ndf, alpha, sampler=None, masking="height-correlated", fresnel="conductor", precision="float32"):
     """``wpt.core.bsdf.make`` with the default sampler made explicit, cached (a plastic builds its
     coat-albedo table, ~0.5 s, so the tests share objects wherever they can)."""
-    return _bsdf(kind, ndf, float(alpha), sampler or wpt.core.ndf.default_sampler(ndf), masking, fresnel, precision)
+    return _bsdf(kind, ndf, float(alpha), sampler or wpt.names.default_sampler(ndf), masking, fresnel, precision)
 
 
 @functools.lru_cache(maxsize=None)
 def _bsdf(kind, ndf, alpha, sampler, masking, fresnel, precision):
-    return wpt.core.bsdf.make(kind, ndf=ndf, alpha=alpha, sampler=sampler, masking=masking, fresnel=fresnel,
+    return wpt.bsdf.make(kind, ndf=ndf, alpha=alpha, sampler=sampler, masking=masking, fresnel=fresnel,
                          base=PLASTIC_BASE, precision=precision)
 
 
@@ -52,10 +55,10 @@ def seed_of(*key):
 
 
 def test_api_lists():
-    assert wpt.core.bsdf.MASKINGS == ("height-correlated", "separable", "vcavity")
+    assert wpt.bsdf.MASKINGS == ("height-correlated", "separable", "vcavity")
     for name in NDFS:
-        s = wpt.core.ndf.samplers_for(name)
-        assert s[: len(wpt.core.ndf.get(name).samplers)] == wpt.core.ndf.get(name).samplers
+        s = wpt.names.samplers_for(name)
+        assert s[: len(wpt.ndf.get(name).samplers)] == wpt.ndf.get(name).samplers
         assert {"cosine", "uniform"} <= set(s)
 
 
@@ -70,7 +73,7 @@ CHI2_CASES = [
     (kind, name, s, alpha, th, "height-correlated")
     for kind in KINDS
     for name in NDFS
-    for s in wpt.core.ndf.get(name).samplers
+    for s in wpt.ndf.get(name).samplers
     for alpha in ALPHAS
     for th in THETAS_O
 ]
@@ -81,7 +84,7 @@ CHI2_CASES += [
     for th in (0.0, 60.0, 85.0)
 ]
 CHI2_CASES += [
-    ("plastic", name, wpt.core.ndf.default_sampler(name), 0.25, th, masking)
+    ("plastic", name, wpt.names.default_sampler(name), 0.25, th, masking)
     for name in NDFS
     for masking in ("separable", "vcavity")
     for th in (30.0, 85.0)
@@ -207,7 +210,7 @@ ENERGY_ALPHAS = (2e-3, 0.25, 1.0)
 ENERGY_THETAS = THETAS_O + (89.0,)
 
 
-@pytest.mark.parametrize("masking", wpt.core.bsdf.MASKINGS)
+@pytest.mark.parametrize("masking", wpt.bsdf.MASKINGS)
 @pytest.mark.parametrize("kind, fresnel", [("conductor", "one"), ("conductor", "conductor"), ("plastic", "conductor")],
                          ids=["conductor-F1", "conductor-gold", "plastic"])
 @pytest.mark.parametrize("name", NDFS)
@@ -230,8 +233,8 @@ def test_energy_conservation(name, kind, fresnel, masking):
 # every sampler with the default masking; the other maskings (which change eval, hence the
 # weights) with the default sampler
 WEIGHT_CASES = [(kind, name, s, "height-correlated") for kind in KINDS for name in NDFS
-                for s in wpt.core.ndf.samplers_for(name)]
-WEIGHT_CASES += [(kind, name, wpt.core.ndf.default_sampler(name), m) for kind in KINDS for name in NDFS
+                for s in wpt.names.samplers_for(name)]
+WEIGHT_CASES += [(kind, name, wpt.names.default_sampler(name), m) for kind in KINDS for name in NDFS
                  for m in ("separable", "vcavity")]
 
 
@@ -272,7 +275,7 @@ def test_sample_weight_is_eval_over_pdf(kind, name, sampler, masking):
     assert not problems, f"{kind}/{name}/{sampler}/{masking}: " + "; ".join(problems)
 
 
-@pytest.mark.parametrize("masking", wpt.core.bsdf.MASKINGS)
+@pytest.mark.parametrize("masking", wpt.bsdf.MASKINGS)
 @pytest.mark.parametrize("name", NDFS)
 @pytest.mark.parametrize("kind", KINDS)
 def test_reciprocity(kind, name, masking):
@@ -347,7 +350,7 @@ def test_delta_path(kind, name):
     problems = []
     # a plastic at α ≥ 1e-3 builds a coat table per object: its default sampler and "cosine"
     # (the hemisphere branch of its sampler) only; conductors get every sampler
-    samplers = wpt.core.ndf.samplers_for(name) if kind == "conductor" else (wpt.core.ndf.default_sampler(name), "cosine")
+    samplers = wpt.names.samplers_for(name) if kind == "conductor" else (wpt.names.default_sampler(name), "cosine")
     for sampler in samplers:
         for alpha in DELTA_ALPHAS:
             b = bsdf(kind, name, alpha, sampler)
@@ -385,9 +388,9 @@ def test_disk_cached_coat_albedo_is_the_quadrature(tmp_path, monkeypatch):
     bit for bit, when it fills the cache and when it reads it back; another roughness is another
     entry."""
     monkeypatch.setenv("WPT_CACHE_DIR", str(tmp_path))
-    ref = wpt.core.bsdf._coat_albedo("ggx", 0.3, "height-correlated", "vndf", 1.5)
+    ref = wpt.core.bsdf.plastic._coat_albedo("ggx", 0.3, "height-correlated", "vndf", 1.5)
     for _ in range(2):  # fills the cache, then reads it
-        assert np.array_equal(wpt.core.bsdf.coat_albedo("ggx", 0.3, "height-correlated", "vndf", 1.5), ref)
+        assert np.array_equal(wpt.core.bsdf.plastic.coat_albedo("ggx", 0.3, "height-correlated", "vndf", 1.5), ref)
     assert len(list((tmp_path / "coat").iterdir())) == 1
-    other = wpt.core.bsdf.coat_albedo("ggx", 0.6, "height-correlated", "vndf", 1.5)
+    other = wpt.core.bsdf.plastic.coat_albedo("ggx", 0.6, "height-correlated", "vndf", 1.5)
     assert len(list((tmp_path / "coat").iterdir())) == 2 and not np.array_equal(other, ref)

@@ -7,8 +7,8 @@ import os
 import numpy as np
 import pytest
 
-from wpt.io import cache as _cache
 from wpt.errors import WptError
+from wpt.io import cache as _cache
 
 
 @pytest.fixture

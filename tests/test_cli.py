@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import TINY_ROUGHNESS, build_tiny_ladder, project, projected_radius
+
 from wpt import cli
-from wpt.io import images as image_io
 from wpt import scene as sc
+from wpt.io import images as image_io
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ROOT / "scenes"
@@ -85,8 +85,7 @@ def test_documented_flags():
 
 
 def test_help_lists_registry_names():
-    from wpt.core import bsdf
-    from wpt.core import ndf
+    from wpt.core import bsdf, ndf
     assert cli.NDF_NAMES_HELP == ", ".join(ndf.NDFS)
     assert cli.SAMPLER_NAMES_HELP == ", ".join(ndf.SAMPLERS)
     assert cli.MASKING_NAMES_HELP == ", ".join(bsdf.MASKINGS)

@@ -8,13 +8,12 @@ import math
 
 import numpy as np
 import pytest
+from conftest import project
 
 from wpt.analysis import compare as cmp
-from wpt.io import images as image_io
 from wpt.cli import main
 from wpt.errors import WptError
-
-from conftest import project
+from wpt.io import images as image_io
 
 LAYOUT = cmp.LadderLayout((0.1, 0.5, 0.9))
 W, H = 192, 128  # the 3-rung ladder at half its default size

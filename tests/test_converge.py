@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wpt.analysis import converge as cv
 from wpt import scene as sc
+from wpt.analysis import converge as cv
 from wpt.cli import main
 
 sys.path.insert(0, str(Path(__file__).parent))

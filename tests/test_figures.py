@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 
 import wpt.core.ndf
+import wpt.ndf
 from wpt import cli
-from wpt.analysis import figures
+from wpt.analysis import figures, sheet
 from wpt.io import images as image_io
-from wpt.analysis import sheet
+
+
 @pytest.fixture(scope="module", autouse=True)
 def _warp():
     cli.init_warp_quietly()
@@ -37,13 +39,13 @@ def test_curves_csv_columns_and_values_are_the_renderers_d(tmp_path, capsys):
     csv = tmp_path / "curves_all_r0.5_unnormalized.csv"
     assert str(csv) in paths
     cols = figures.read_csv(csv)
-    assert list(cols) == ["theta_deg", *wpt.core.ndf.NDFS, "phong_unnormalized", "gaussian_unnormalized"]
+    assert list(cols) == ["theta_deg", *wpt.ndf.NDFS, "phong_unnormalized", "gaussian_unnormalized"]
     theta = cols["theta_deg"]
     assert len(theta) == 181 and theta[0] == -90.0 and theta[-1] == 90.0 and theta[90] == 0.0
     t = np.radians(np.abs(theta))
     wm = np.stack([np.sin(t), np.zeros_like(t), np.cos(t)], axis=1)
-    for name in wpt.core.ndf.NDFS:
-        expected = wpt.core.ndf.get(name).d(wm, alpha=0.25)
+    for name in wpt.ndf.NDFS:
+        expected = wpt.ndf.get(name).d(wm, alpha=0.25)
         # %.9g round-trips float32 exactly
         np.testing.assert_array_equal(cols[name].astype(np.float32), expected, err_msg=name)
         np.testing.assert_array_equal(cols[name], cols[name][::-1])  # symmetric in theta
@@ -58,8 +60,8 @@ def test_curves_csv_columns_and_values_are_the_renderers_d(tmp_path, capsys):
 
 @pytest.mark.parametrize("roughness", [0.3, 0.5, 1.0])
 def test_curves_normalized_columns_integrate_to_one_against_cos(roughness):
-    cols = figures.ndf_curves(wpt.core.ndf.NDFS, roughness, samples=7201, unnormalized=True)
-    for name in wpt.core.ndf.NDFS:
+    cols = figures.ndf_curves(wpt.ndf.NDFS, roughness, samples=7201, unnormalized=True)
+    for name in wpt.ndf.NDFS:
         # trapezoid rule on a 0.025 degree grid of the float32 D
         assert figures.cos_weighted_integral(cols["theta_deg"], cols[name]) == pytest.approx(1.0, abs=2e-3), name
     if roughness < 1.0:  # the article's peak-1 forms are not normalized (phong at alpha = 1 is cos^0 = 1)
@@ -173,7 +175,7 @@ def test_heightfield_bad_values(tmp_path, capsys, argv, message):
 
 
 def test_font_covers_the_labels():
-    for text in [*wpt.core.ndf.NDFS, "r = 0.25", "0123456789.-"]:
+    for text in [*wpt.ndf.NDFS, "r = 0.25", "0123456789.-"]:
         for ch in text:
             assert ch in sheet.GLYPHS, ch
     m = sheet.text_mask("ggx", 2)

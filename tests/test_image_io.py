@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wpt.io import images as image_io
 from wpt.errors import WptError
+from wpt.io import images as image_io
 
 
 def noise(h=7, w=5, seed=0):

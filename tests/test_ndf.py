@@ -1,9 +1,9 @@
-"""Tests of every registered NDF (``wpt.core.ndf.NDFS``): normalization, weak white furnace, chi-square
+"""Tests of every registered NDF (``wpt.ndf.NDFS``): normalization, weak white furnace, chi-square
 of every microfacet-normal sampler against its pdf, GGX ≡ Trowbridge–Reitz, a cross-check
 against the independent numpy reference (``quadrature_reference``), and float32 robustness at
 the extremes. Every test is parametrized from the registry, so a new NDF is tested automatically.
 
-All functions are called through the public numpy wrappers (``wpt.core.ndf.get(name)``), which run
+All functions are called through the public numpy wrappers (``wpt.ndf.get(name)``), which run
 the renderer's own Warp functions in a kernel; quadrature tests use ``precision="float64"`` so
 they are deterministic and far from float32 rounding. Grids are batched so that each test
 launches only a few kernels.
@@ -14,17 +14,18 @@ import zlib
 
 import numpy as np
 import pytest
+import quadrature_reference as ref
 import warp as wp
 
-import quadrature_reference as ref
 import wpt.core.ndf
+import wpt.ndf
 from wpt import _warp
 from wpt.analysis.chi2 import chi2_test
-from wpt.errors import WptError
 from wpt.core.ndf.beckmann import erfcx_
 from wpt.core.shading import _cos_sin_quarter, erfinv_
+from wpt.errors import WptError
 
-NDFS = wpt.core.ndf.NDFS
+NDFS = wpt.ndf.NDFS
 ALPHAS = (0.05, 0.1, 0.25, 0.5, 1.0)
 THETAS_O = (0.0, 30.0, 60.0, 85.0)  # degrees
 
@@ -42,20 +43,20 @@ def sph(theta, phi=0.0):
 def test_registry_lists_the_five_ndfs_and_their_samplers():
     assert set(NDFS) >= {"phong", "gaussian", "beckmann", "trowbridge_reitz", "ggx"}
     for name in NDFS:
-        n = wpt.core.ndf.get(name)
+        n = wpt.ndf.get(name)
         assert n.name == name
         assert "dcos" in n.samplers and set(n.samplers) <= {"vndf", "dcos"}
-        assert wpt.core.ndf.default_sampler(name) in n.samplers
-        assert set(n.samplers) <= set(wpt.core.ndf.samplers_for(name))
+        assert wpt.names.default_sampler(name) in n.samplers
+        assert set(n.samplers) <= set(wpt.names.samplers_for(name))
     for name in ("ggx", "trowbridge_reitz", "beckmann"):
-        assert wpt.core.ndf.get(name).samplers == ("vndf", "dcos")
+        assert wpt.ndf.get(name).samplers == ("vndf", "dcos")
     for name in ("phong", "gaussian"):
-        assert wpt.core.ndf.get(name).samplers == ("dcos",)
+        assert wpt.ndf.get(name).samplers == ("dcos",)
 
 
 def test_unknown_ndf_names_the_valid_ones():
     with pytest.raises(WptError) as e:
-        wpt.core.ndf.get("blinn")
+        wpt.ndf.get("blinn")
     for name in NDFS:
         assert name in str(e.value)
 
@@ -70,7 +71,7 @@ def test_normalization(name, alpha):
     # (tan θ = α tan u, quadrature_reference.h_grid): the rule itself integrates the reference
     # NDFs to 1e-13, so the 1e-3 tolerance (appleseed's) is all the NDF's own error.
     h, w = ref.h_grid(0.0, alpha, "all")
-    d = wpt.core.ndf.get(name).d(h, alpha, precision="float64")
+    d = wpt.ndf.get(name).d(h, alpha, precision="float64")
     total = float(np.sum(w * d * h[:, 2]))
     assert total == pytest.approx(1.0, abs=1e-3), f"{name} alpha={alpha}: int D cos = {total:.6f}"
 
@@ -82,7 +83,7 @@ def test_weak_white_furnace(name, alpha):
     # rule covers exactly the visible region ωo·h > 0 (reference integrands converge to 1e-11).
     # Tolerance 2e-3 on the ratio to cos θo: tabulated Λ (Phong, Gaussian) is interpolated;
     # the approximations the reference warns about miss by 3e-3 (Beckmann rational) to 67 %.
-    n = wpt.core.ndf.get(name)
+    n = wpt.ndf.get(name)
     hs, ws, wos, sizes = [], [], [], []
     for th in THETAS_O:
         h, w = ref.h_grid(np.radians(th), alpha, "visible")
@@ -108,7 +109,7 @@ def test_weak_white_furnace(name, alpha):
 CHI2_CASES = [
     (name, s, alpha, th)
     for name in NDFS
-    for s in wpt.core.ndf.get(name).samplers
+    for s in wpt.ndf.get(name).samplers
     for alpha in ALPHAS
     for th in (THETAS_O if s == "vndf" else (30.0,))
 ]
@@ -122,7 +123,7 @@ def test_microfacet_sampler_chi2(name, sampler, alpha, theta_o):
     # 5e5 samples (half of pbrt/Mitsuba's 1e6) resolve ~2 % density errors per lobe region; bins
     # 41 × 81 on the upper hemisphere about +z, polar coordinate warped with theta_scale = α so
     # half of the rings lie inside the lobe even at α = 0.05. float32, the renderer's precision.
-    n = wpt.core.ndf.get(name)
+    n = wpt.ndf.get(name)
     wo = ref.direction(np.radians(theta_o))
 
     def sample(k, rng):
@@ -160,7 +161,7 @@ def test_ggx_equals_trowbridge_reitz():
     w = sph(np.arccos(rng.uniform(np.cos(np.radians(80)), 1, k)), rng.uniform(-np.pi, np.pi, k))
     wm = sph(np.arccos(rng.uniform(np.cos(np.radians(80)), 1, k)), rng.uniform(-np.pi, np.pi, k))
     u = rng.random((k, 2), dtype=np.float32)
-    g, t = wpt.core.ndf.get("ggx"), wpt.core.ndf.get("trowbridge_reitz")
+    g, t = wpt.ndf.get("ggx"), wpt.ndf.get("trowbridge_reitz")
     assert g.samplers == t.samplers
     bad = []
 
@@ -201,7 +202,7 @@ def test_float32_d_accuracy_at_the_peak(name):
     wm32 /= np.linalg.norm(wm32, axis=1, keepdims=True)
     bad = []
     for alpha in (1e-3, 3e-3, 0.01, 0.05, 0.25):
-        got = wpt.core.ndf.get(name).d(wm, alpha)
+        got = wpt.ndf.get(name).d(wm, alpha)
         want = ref.d_ggx(wm32, alpha)
         err = np.abs(got / want - 1)
         i = int(np.argmax(np.where(np.isfinite(err), err, np.inf)))
@@ -230,7 +231,7 @@ def test_d_matches_reference(name, alpha):
     # agreement to 1e-12·peak is required: there the renderer may flush to 0 (pbrt/mi3 guards)
     # and the choice of computing cos from x² + y² or from z legitimately costs more than 1e-10.
     h = _reference_directions()
-    got = wpt.core.ndf.get(name).d(h, alpha, precision="float64")
+    got = wpt.ndf.get(name).d(h, alpha, precision="float64")
     want = ref.D[name](h, alpha)
     peak = np.max(want * h[:, 2])
     live = want * h[:, 2] > 1e-12 * peak
@@ -245,7 +246,7 @@ def test_lambda_matches_reference(name, alpha):
     # Λ enters only as 1/(1 + Λ): compare |ΔΛ|/(1 + Λ) ≤ 1e-10 (a relative test of tiny Λ near
     # the pole would only measure erf cancellation, not the formula).
     w = _reference_directions()
-    got = wpt.core.ndf.get(name).smith_lambda(w, alpha, precision="float64")
+    got = wpt.ndf.get(name).smith_lambda(w, alpha, precision="float64")
     want = ref.LAMBDA[name](w, alpha)
     err = np.abs(got - want) / (1 + want)
     i = int(np.argmax(err))
@@ -272,7 +273,7 @@ def _edge_dirs():
 def test_no_nan_inf_or_negative_at_extremes(name):
     # α ∈ {0, 1e-6, 1e-4, 1e-3, 1} × cos θ ∈ {0, 1e-7, 1} × u ∈ {0, 1 − 2⁻²⁴}², float32: every
     # value finite and ≥ 0; sampled normals unit (1e-5) in the upper hemisphere (z ≥ 0).
-    n = wpt.core.ndf.get(name)
+    n = wpt.ndf.get(name)
     dirs = _edge_dirs()
     pairs_a = np.repeat(dirs, len(dirs), axis=0)
     pairs_b = np.tile(dirs, (len(dirs), 1))
@@ -395,7 +396,7 @@ def test_beckmann_vndf_slopes_match_an_independent_float64_inversion():
     _warp.init()
     cts = [0.999, 0.9, 0.7576, 0.5, 0.2, 0.05, 0.005]
     us = [1e-7, 1e-5, 1e-3, 0.3, 0.7, 1 - 1e-3, 1 - 1e-5, 1 - 1e-6, 1 - 2.0**-23, 1 - 2.0**-24]
-    n = wpt.core.ndf.get("beckmann")
+    n = wpt.ndf.get("beckmann")
     for alpha in (0.05, 0.5, 1.0):
         wo = np.array([[math.sqrt(1 - c * c), 0.0, c] for c in cts for _ in us])
         u = np.array([[v, 0.5] for _ in cts for v in us])

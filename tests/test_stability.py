@@ -22,12 +22,14 @@ import numpy as np
 import pytest
 import warp as wp
 
-import wpt.core.bsdf
+import wpt.bsdf
+import wpt.core.bsdf.plastic
 import wpt.core.ndf
+import wpt.names
+import wpt.ndf
 from wpt import _warp
-from wpt.core import shading
-from wpt.core import tables
 from wpt.analysis import stability as st
+from wpt.core import shading, tables
 from wpt.core.ndf.beckmann import XLIM
 from wpt.core.shading import LAMBDA_MAX, ONE_MINUS_EPS
 
@@ -58,7 +60,7 @@ def sph(theta, phi=0.0) -> tuple:
 
 
 def ndf(name):
-    return wpt.core.ndf.get(name)
+    return wpt.ndf.get(name)
 
 
 def d(name, w, alpha=0.5, precision="float32"):
@@ -81,7 +83,7 @@ def sample(name, wo, u, alpha=0.5, sampler="dcos", precision="float32"):
 def brdf(kind, name="ggx", alpha=0.25, sampler=None, fresnel="conductor", base=(0.8, 0.8, 0.8), coat_ior=1.5,
          masking="height-correlated", precision="float32"):
     kw = {} if kind == "diffuse" else dict(ndf=name, alpha=alpha, sampler=sampler, fresnel=fresnel, masking=masking)
-    return wpt.core.bsdf.make(kind, base=base, coat_ior=coat_ior, precision=precision, **kw)
+    return wpt.bsdf.make(kind, base=base, coat_ior=coat_ior, precision=precision, **kw)
 
 
 def bsdf_eval(b, wo, wi):
@@ -536,7 +538,7 @@ GUARD_CASES: dict[str, list[Case]] = {
                                                           "vndf", 1.5)[tables.TAB_ES],
                              lambda v: 0.0 < v <= 1.0)],
     "coat-albedo-clip": [Case("coat IOR 1e6 (F ~ 1): E_s stays in [0, 1]",
-                              lambda: wpt.core.bsdf._coat_albedo("ggx", 0.25, "height-correlated", "vndf", 1e6),
+                              lambda: wpt.core.bsdf.plastic._coat_albedo("ggx", 0.25, "height-correlated", "vndf", 1e6),
                               lambda e: bool(np.all(np.isfinite(e)) and np.all((e >= 0) & (e <= 1))))],
 }
 
@@ -595,9 +597,9 @@ def _bad(cells, key):
 
 def test_sweep_covers_every_ndf_sampler_masking_and_kind(sweep):
     cells = sweep["cells"]
-    for name in wpt.core.ndf.NDFS:
-        for s in wpt.core.ndf.samplers_for(name):
-            for m in wpt.core.bsdf.MASKINGS:
+    for name in wpt.ndf.NDFS:
+        for s in wpt.names.samplers_for(name):
+            for m in wpt.bsdf.MASKINGS:
                 assert any(c["ndf"] == name and c["sampler"] == s and c["masking"] == m and c["kind"] == "conductor"
                            for c in cells), (name, s, m)
             assert any(c["ndf"] == name and c["sampler"] == s and c["kind"] == "plastic" for c in cells), (name, s)
@@ -640,7 +642,7 @@ def test_float32_within_bounds_of_float64(sweep):
            for c in cells if c["f32_max_ratio"] > 1]
     assert not bad, "\n".join(bad[:10])
     # something was compared in every function of every NDF
-    for name in wpt.core.ndf.NDFS:
+    for name in wpt.ndf.NDFS:
         for f in st.NDF_FUNCS + st.BSDF_FUNCS:
             assert sum(c["compared"] for c in cells if c["ndf"] == name and c["function"] == f) > 0, (name, f)
     # branch mismatches (float32 accepts a sample that float64 rejects, or the other way, where
@@ -703,8 +705,7 @@ def test_delta_rung_has_no_jump(renders):
 
 
 def test_command_writes_report(tmp_path, capsys):
-    from wpt.cli import main
-    from wpt.cli import COMMANDS
+    from wpt.cli import COMMANDS, main
 
     assert "stability" in COMMANDS
     rc = main(["stability", "--grid", "reduced", "--ndf", "ggx", "--sampler", "vndf", "--masking",

@@ -17,11 +17,41 @@ import pytest
 import warp as wp
 
 from wpt import _warp
-from wpt.accel.build import (CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, bounding_balls, build, build_cached, convexity,
-                       cube_cell, cube_cell_centers, surface_walk_data)
-from wpt.accel.traverse import (BALL_CROSSES, BALL_MISS, NOT_TRACED, PACKET, WALK_HIT, Accel, _ball_test, _cube_cell,
-                          _leaves_convex, _surface_walk, _walk_start, any_hit, any_hit_skip, closest_hit,
-                          closest_hit_packet, closest_hit_slot, insts_of, make_ray, packet_of, skip_after)
+from wpt.accel.build import (
+    CONVEX_FLAT,
+    CONVEX_IN,
+    CONVEX_NONE,
+    CONVEX_OUT,
+    bounding_balls,
+    build,
+    build_cached,
+    convexity,
+    cube_cell,
+    cube_cell_centers,
+    surface_walk_data,
+)
+from wpt.accel.traverse import (
+    BALL_CROSSES,
+    BALL_MISS,
+    NOT_TRACED,
+    PACKET,
+    WALK_HIT,
+    Accel,
+    _ball_test,
+    _cube_cell,
+    _leaves_convex,
+    _surface_walk,
+    _walk_start,
+    any_hit,
+    any_hit_skip,
+    closest_hit,
+    closest_hit_packet,
+    closest_hit_slot,
+    insts_of,
+    make_ray,
+    packet_of,
+    skip_after,
+)
 
 
 @wp.kernel(enable_backward=False)

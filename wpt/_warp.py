@@ -61,3 +61,13 @@ def config_tag(*parts) -> int:
     """
     h = hashlib.sha1(repr(parts).encode())
     return int.from_bytes(h.digest()[:4], "little") & 0x3FFFFFFF
+
+
+def module_source(obj) -> str:
+    """The source text of the module that defines ``obj`` (a function or class), for
+    :func:`config_tag`: code generated from modules outside the package (a material kind added
+    by a user or a test) is not covered by :data:`SOURCE_TAG`."""
+    import inspect
+    import sys
+
+    return inspect.getsource(sys.modules[obj.__module__])

@@ -28,8 +28,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wpt.accel.layout import CONVEX_FLAT, CONVEX_IN, CONVEX_NONE, CONVEX_OUT, LEAF_SIZE, MAX_DEPTH, STACK, Blas, _leaf_ref
-
+from wpt.accel.layout import (
+    CONVEX_FLAT,
+    CONVEX_IN,
+    CONVEX_NONE,
+    CONVEX_OUT,
+    LEAF_SIZE,
+    MAX_DEPTH,
+    STACK,
+    Blas,
+    _leaf_ref,
+)
 
 
 def build_wide(v: np.ndarray, f: np.ndarray) -> "Wide":

@@ -15,7 +15,7 @@ of the directional albedo
     E(mu_o) = int f(wo, wi) cos(theta_i) dwi,    mu_o = dot(n, -d),
 
 where it hits. :func:`albedo_quadrature` computes E by deterministic float64 quadrature of the
-renderer's own BRDF (``wpt.core.bsdf.make(..., fresnel="one", precision="float64").eval``) over
+renderer's own BRDF (``wpt.bsdf.make(..., fresnel="one", precision="float64").eval``) over
 microfacet normals, E = int f cos(theta_i) 4 |wo.h| dwh with wi = reflect(wo, h), on the exact
 domain of h (:func:`albedo_rule`); :func:`albedo_table` tabulates it once per (NDF, alpha,
 masking) on :data:`N_MU` nodes and interpolates with a cubic spline; :func:`furnace_image`
@@ -202,12 +202,12 @@ def albedo_rule(mu: float, alpha: float, masking: str = "height-correlated", *, 
 def albedo_quadrature(ndf: str, alpha: float, masking: str, mu, *, n_phi: int = N_PHI, n_theta: int = 32,
                       refine: float = 1.0) -> np.ndarray:
     """E(mu) = int f(wo, wi) cos(theta_i) dwi of the conductor with F = 1 (float64), by
-    :func:`albedo_rule` applied to ``wpt.core.bsdf.make(...).eval`` (the renderer's own BRDF in float64).
+    :func:`albedo_rule` applied to ``wpt.bsdf.make(...).eval`` (the renderer's own BRDF in float64).
     alpha below the renderer's delta threshold is a mirror: E = 1."""
     mu = np.atleast_1d(np.asarray(mu, dtype=np.float64))
     if alpha < DELTA_ALPHA:
         return np.ones_like(mu)
-    from wpt.core import bsdf
+    from wpt import bsdf
     b = bsdf.make("conductor", ndf=ndf, alpha=float(alpha), masking=masking, fresnel="one", precision="float64")
     wos, wis, ws, idx = [], [], [], []
     for i, m in enumerate(mu):
@@ -706,8 +706,8 @@ def self_reference(scene: SceneSpec, n: int, *, seed: int, out, threads: int, de
     scene, which holds n and the seed) and reused when present."""
     from pathlib import Path
 
-    from wpt.io import images as image_io
     from wpt import scene as sc
+    from wpt.io import images as image_io
 
     ref_scene = sc.with_render_settings(scene, spp=n, seed=reference_seed(seed))
     digest = sc.spec_digest(ref_scene)

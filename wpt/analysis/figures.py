@@ -113,16 +113,16 @@ def phong_exponent(alpha: float) -> float:
 def ndf_curves(ndfs: Sequence[str], roughness: float, samples: int = 721, unnormalized: bool = False,
                precision: str = "float32") -> dict[str, np.ndarray]:
     """Columns ``theta_deg`` (``samples`` values evenly spaced over [-90, 90]), one per NDF with
-    the renderer's D at alpha = roughness**2 (``wpt.core.ndf.get(name).d``), and with ``unnormalized``
+    the renderer's D at alpha = roughness**2 (``wpt.ndf.get(name).d``), and with ``unnormalized``
     ``<name>_unnormalized`` for the NDFs of :data:`UNNORMALIZED` among ``ndfs``."""
-    import wpt.core.ndf
+    import wpt.ndf
 
     alpha = float(roughness) ** 2
     theta = np.linspace(-90.0, 90.0, int(samples))
     wm = half_vectors(theta)
     cols: dict[str, np.ndarray] = {"theta_deg": theta}
     for name in ndfs:
-        cols[name] = np.asarray(wpt.core.ndf.get(name).d(wm, alpha=alpha, precision=precision), dtype=np.float64)
+        cols[name] = np.asarray(wpt.ndf.get(name).d(wm, alpha=alpha, precision=precision), dtype=np.float64)
     if unnormalized:
         # The article's own forms. They are NOT NDFs of the renderer (they do not integrate to 1
         # against cos theta_h), only simple closed forms shown next to the normalized ones, so
@@ -296,7 +296,7 @@ def measure_ndf(sx: np.ndarray, sy: np.ndarray, bins: int) -> dict[str, np.ndarr
 def bin_average_d(ndf: str, alpha: float, edges_deg: np.ndarray, nodes: int = 8) -> np.ndarray:
     """(1/d omega) int_bin D d omega of a registered NDF (the renderer's Warp D in float64), by
     ``nodes``-point Gauss-Legendre in theta per bin: what :func:`measure_ndf` estimates."""
-    import wpt.core.ndf
+    import wpt.ndf
 
     e = np.radians(np.asarray(edges_deg, dtype=np.float64))
     x, w = np.polynomial.legendre.leggauss(nodes)
@@ -304,7 +304,7 @@ def bin_average_d(ndf: str, alpha: float, edges_deg: np.ndarray, nodes: int = 8)
     t = 0.5 * (hi - lo) * x[None, :] + 0.5 * (hi + lo)
     wt = 0.5 * (hi - lo) * w[None, :]
     wm = np.stack([np.sin(t.ravel()), np.zeros(t.size), np.cos(t.ravel())], axis=1)
-    d = np.asarray(wpt.core.ndf.get(ndf).d(wm, alpha=float(alpha), precision="float64"), dtype=np.float64)
+    d = np.asarray(wpt.ndf.get(ndf).d(wm, alpha=float(alpha), precision="float64"), dtype=np.float64)
     d = d.reshape(t.shape)
     domega = 2.0 * math.pi * (np.cos(e[:-1]) - np.cos(e[1:]))
     return 2.0 * math.pi * np.sum(d * np.sin(t) * wt, axis=1) / domega

@@ -179,8 +179,8 @@ def compose_sheet(images: Sequence[np.ndarray], row_labels: Sequence[str],
 def ladder_column_x(scene) -> list[float]:
     """Pixel columns of the centres of a ladder scene's bottom-row spheres (the renderer's pinhole
     camera), where the column labels go."""
-    from wpt.scene.camera import camera_basis
     from wpt.scene import sphere_centers
+    from wpt.scene.camera import camera_basis
 
     cam = scene.camera
     o, f, r, _u, tan_h = camera_basis(cam)

@@ -358,14 +358,13 @@ def run_ndf(op, name, alpha, a=None, b=None, u=None, sampler="dcos", precision="
     import warp as wp
 
     from wpt import _warp
-
     from wpt.core import runner as api
-
     from wpt.core import tables
-    from wpt.core.ndf import NDFS, SAMPLERS
+    from wpt.core.ndf import NDFS, table_row
+    from wpt.names import SAMPLERS
 
     if row is None:
-        row = tables.ndf_row(name, float(alpha))
+        row = table_row(name, float(alpha))
     _warp.init()
     f, v3, v2, npf = api._TYPES[precision]
     n = api._count(a, b, u)
@@ -383,8 +382,8 @@ def run_ndf(op, name, alpha, a=None, b=None, u=None, sampler="dcos", precision="
 
 
 def _ndf_row32(name, alpha):
-    from wpt.core import tables
-    return f32(tables.ndf_row(name, float(alpha)))
+    from wpt.core.ndf import table_row
+    return f32(table_row(name, float(alpha)))
 
 
 def ndf_cells(name, alpha, inp: Inputs, samplers, rng, cond_tol=COND_TOL, k=PERTURBATIONS) -> list[dict]:
@@ -529,23 +528,30 @@ def _check_u1(rec, name, alpha, sampler, row, wo, u, v32, v64):
 _ROWS: dict = {}
 
 
+def _material(kind, ndf, alpha, sampler, masking, fresnel="conductor"):
+    from wpt.names import CONDUCTORS
+    from wpt.scene.spec import Material
+
+    eta, k = CONDUCTORS["gold"]
+    return Material(kind=kind, ndf=ndf, alpha=alpha, sampler=sampler, masking=masking, fresnel=fresnel,
+                    eta=tuple(f32(eta)), k=tuple(f32(k)), base=tuple(f32((0.8, 0.8, 0.8))), coat_ior=1.5)
+
+
 def _material_row(kind, ndf, alpha, masking, sampler):
     from wpt.core.bsdf import material_row
 
     key = (kind, ndf, alpha, masking)
     if key not in _ROWS:
-        _ROWS[key] = material_row(kind, ndf, alpha, masking, sampler, 1.5)
+        _ROWS[key] = material_row(_material(kind, ndf, alpha, sampler, masking))
     return _ROWS[key]
 
 
 def _record(kind, ndf, alpha, sampler, masking):
-    from wpt.core.bsdf import material_record
+    """(ids, params) of a gold conductor or a plastic of base 0.8 (coat IOR 1.5)."""
+    from wpt.core.bsdf import material_records
     from wpt.core.ndf import NDFS
-    from wpt.scene.spec import CONDUCTORS
 
-    eta, k = CONDUCTORS["gold"]
-    return material_record(kind, NDFS.index(ndf), alpha, sampler, masking, "conductor",
-                           f32(eta), f32(k), f32((0.8, 0.8, 0.8)), 1.5)
+    return material_records(_material(kind, ndf, alpha, sampler, masking), NDFS)
 
 
 def bsdf_cells(kind, name, sampler, masking, alpha, inp: Inputs, rng, cond_tol=COND_TOL, k=PERTURBATIONS,
@@ -558,8 +564,8 @@ def bsdf_cells(kind, name, sampler, masking, alpha, inp: Inputs, rng, cond_tol=C
     row = f32(_material_row(kind, name, alpha, masking, sampler))
 
     def run(op, p, al, rw, a, b, u):
-        rec = _record(kind, name, al, sampler, masking)
-        return api.run_bsdf(op, name, rec, a, b, u, p, rw)
+        ids, params = _record(kind, name, al, sampler, masking)
+        return api.run_bsdf(op, ids, params, a, b, u, p, rw)
 
     cells = []
     wo, wi = inp.bsdf_wo, inp.bsdf_wi
@@ -672,11 +678,11 @@ def normalization(ndfs, alphas) -> list[dict]:
     """int D cos dw - 1 per NDF and alpha: 2 pi int D(theta) cos sin dtheta (isotropic; D at
     azimuth 0 and 2) by composite Gauss-Legendre in theta, of the float64 and the float32 D.
     ``quad_err`` compares two rules (32 and 48 nodes per piece)."""
-    import wpt.core.ndf
+    import wpt.ndf
 
     out = []
     for name in ndfs:
-        api = wpt.core.ndf.get(name)
+        api = wpt.ndf.get(name)
         for alpha in alphas:
             a = f32s(alpha)
             scale = max(a, 1e-4)
@@ -748,9 +754,9 @@ def albedo(ndfs, maskings, alphas, mus) -> list[dict]:
     quadrature at grazing mu_o where wi is nearly -wo (see :data:`ALBEDO_MU32`). ``quad_err``
     compares two rules. One kernel launch per rule and precision."""
     from wpt.core import runner as api
-    from wpt.core.bsdf import material_record
-    from wpt.core.ndf import NDFS, default_sampler
-    from wpt.core.tables import ndf_row
+    from wpt.core.bsdf import material_records
+    from wpt.core.ndf import NDFS, table_row
+    from wpt.names import default_sampler
 
     out = []
     mus = [f32s(m) for m in mus if f32s(m) > 0]
@@ -758,9 +764,9 @@ def albedo(ndfs, maskings, alphas, mus) -> list[dict]:
         for masking in maskings:
             for alpha in alphas:
                 a = f32s(alpha)
-                rec = material_record("conductor", NDFS.index(name), a, default_sampler(name), masking, "one",
-                                      (0, 0, 0), (0, 0, 0), (0, 0, 0), 1.5)
-                row = f32(ndf_row(name, a))
+                ids, params = material_records(_material("conductor", name, a, default_sampler(name), masking, "one"),
+                                               NDFS)
+                row = f32(table_row(name, a))
                 vals = {}
                 for order, nphi in ((32, 48), (24, 32)):
                     nodes = [_albedo_nodes(m, a, order, nphi) for m in mus]
@@ -771,7 +777,7 @@ def albedo(ndfs, maskings, alphas, mus) -> list[dict]:
                     if order == 32:  # float32 and float64 on the same float32-rounded directions
                         runs += [("float32", f32(wo), f32(wi)), ("float64r", f32(wo), f32(wi))]
                     for p, a_, b_ in runs:
-                        e = api.run_bsdf("eval", name, rec, a_, b_, None, p[:7], row)[0][:, 0].astype(np.float64)
+                        e = api.run_bsdf("eval", ids, params, a_, b_, None, p[:7], row)[0][:, 0].astype(np.float64)
                         vals[(order, p)] = [float(np.sum(n[2] * e[cuts[i]:cuts[i + 1]])) for i, n in enumerate(nodes)]
                 for i, m in enumerate(mus):
                     out.append({"ndf": name, "masking": masking, "alpha": float(alpha), "mu": m,
@@ -786,7 +792,7 @@ def albedo(ndfs, maskings, alphas, mus) -> list[dict]:
 
 
 def bsdf_samplers(name, samplers=None):
-    from wpt.core.ndf import samplers_for
+    from wpt.names import samplers_for
 
     return [s for s in samplers_for(name) if samplers is None or s in samplers]
 
@@ -795,17 +801,17 @@ def run_sweep(ndfs=None, samplers=None, maskings=None, kinds=KINDS, grid: Grid =
               cond_tol=COND_TOL, seed=0, progress=None) -> dict:
     """The whole grid sweep plus the normalization and albedo quadratures; see the module
     docstring. ``samplers``/``maskings`` None: all. Returns a JSON-serializable dict."""
-    import wpt.core.ndf
-    from wpt.core.bsdf import MASKINGS
+    import wpt.ndf
+    from wpt.names import MASKINGS
 
     t0 = time.perf_counter()
-    ndfs = list(ndfs or wpt.core.ndf.NDFS)
+    ndfs = list(ndfs or wpt.ndf.NDFS)
     maskings = list(maskings or MASKINGS)
     inp = make_inputs(grid)
     rng = np.random.default_rng(seed)
     cells: list[dict] = []
     for name in ndfs:
-        micro = [s for s in wpt.core.ndf.get(name).samplers if samplers is None or s in samplers]
+        micro = [s for s in wpt.ndf.get(name).samplers if samplers is None or s in samplers]
         for alpha in grid.alphas:
             cells += ndf_cells(name, f32s(alpha), inp, micro, rng, cond_tol, k)
         for kind in kinds:
@@ -923,11 +929,11 @@ def render_checks(ndfs=None, *, roughness=RENDER_ROUGHNESS, resolution=(128, 64)
     microfacet sampler, and the delta rung (r = 0) against r = 1e-3 (alpha = 1e-6, also a delta
     lobe: must be identical) and against the first rough rung (alpha = 1e-3): single-sphere
     ladders, so only the material differs."""
-    import wpt.core.ndf
+    import wpt.ndf
     from wpt import scene as sc
     from wpt.render.renderer import render
 
-    ndfs = list(ndfs or wpt.core.ndf.NDFS)
+    ndfs = list(ndfs or wpt.ndf.NDFS)
     out = {"ladder": [], "grazing": [], "jump": []}
     rt = first_rough_roughness()
     for name in ndfs:
@@ -936,7 +942,7 @@ def render_checks(ndfs=None, *, roughness=RENDER_ROUGHNESS, resolution=(128, 64)
         rec = {"ndf": name, "sampler": s.materials[0].sampler, "roughness": list(roughness), **_image_stats(res, s)}
         rec["spheres"] = [_sphere_mean(res, s, c)[0] for c in sc.sphere_centers(len(roughness))]
         out["ladder"].append(rec)
-        for sampler in wpt.core.ndf.get(name).samplers:
+        for sampler in wpt.ndf.get(name).samplers:
             g = grazing_scene(name, sampler, roughness=roughness, ground_roughness=grazing_roughness,
                               height=grazing_height, resolution=grazing_resolution, spp=spp, seed=seed)
             res = render(g, threads=threads, device=device)

@@ -378,9 +378,8 @@ def cmd_render(args, argv: Sequence[str]) -> int:
     rendered: list[tuple] = []  # (image, metadata) per NDF, for the contact sheet
     try:
         init_warp_quietly()
-        from wpt.render.renderer import render  # imported lazily: it pulls in Warp and the kernels
-
         from wpt.io import images as image_io
+        from wpt.render.renderer import render  # imported lazily: it pulls in Warp and the kernels
         for scene, stem in plan:
             t0 = time.perf_counter()
             res = render(scene, threads=info["threads"], device=args.device, progress=progress, accel=args.accel)

@@ -90,8 +90,8 @@ def _check_out_file(path: str, flag: str, suffix: str | None = None) -> Path:
 def _explicit_layout(args):
     """(layout or None, given): from --ladder/--rows; given is False without --ladder."""
     from wpt import scene as sc
-    from wpt.cli import parse_list
     from wpt.analysis.compare import LadderLayout
+    from wpt.cli import parse_list
 
     if args.ladder is None:
         if args.rows is not None:

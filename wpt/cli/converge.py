@@ -76,10 +76,10 @@ def _parse_list(text: str, what: str) -> list[str]:
 
 def plan(args) -> dict:
     """Validate every flag; returns what to run. Creates the output folder (last)."""
-    from wpt.analysis import converge as cv
-    from wpt.core import ndf as ndf_mod
     from wpt import scene as sc
+    from wpt.analysis import converge as cv
     from wpt.cli import check_device, check_out_dir, parse_ndfs, parse_resolution
+    from wpt.core import ndf as ndf_mod
 
     a, b = cv.parse_spp_range(args.spp)
     roughness = sc.parse_roughness(args.roughness)
@@ -95,17 +95,15 @@ def plan(args) -> dict:
     sc.check_masking(args.masking)
     samplers = _parse_list(args.sampler, "sampler")
     for s in samplers:
-        if s not in ndf_mod.SAMPLERS:
-            raise WptError(f"unknown sampler {s!r} (choose from: {', '.join(ndf_mod.SAMPLERS)})")
+        names.check("sampler", s, names.SAMPLERS)
     explicit = args.sampler != DEFAULT_SAMPLERS
     runs, skipped = [], []
     for n in ndfs:
         for s in samplers:
-            if s in ndf_mod.samplers_for(n):
+            if s in names.samplers_for(n):
                 runs.append((n, s))
             elif len(ndfs) == 1 and explicit:
-                raise WptError(f"sampler {s!r} is not available for NDF {n!r} "
-                               f"(it supports: {', '.join(ndf_mod.samplers_for(n))})")
+                names.check_sampler(n, s)
             else:
                 skipped.append({"ndf": n, "sampler": s, "reason": f"{n} has no {s} sampler"})
     if not runs:

@@ -52,7 +52,7 @@ def run(args) -> int:
 
     init_warp_quietly()
     cols = figures.ndf_curves(ndfs, roughness, samples=args.samples, unnormalized=args.unnormalized)
-    from wpt.core.ndf import NDFS
+    from wpt.names import NDFS
 
     tag = "all" if list(ndfs) == list(NDFS) else "+".join(ndfs)
     stem = f"curves_{tag}_r{roughness!r}"

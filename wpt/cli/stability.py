@@ -97,14 +97,14 @@ def _plan(args) -> dict:
     from pathlib import Path
 
     from wpt.cli import check_out_dir, parse_resolution
-    from wpt.core.ndf import NDFS, SAMPLERS, samplers_for
+    from wpt.names import NDFS, SAMPLERS, samplers_for
     from wpt.scene import check_seed, check_spp
 
     ndfs = _names(args.ndf, NDFS, "NDF")
     samplers = _names(args.sampler, SAMPLERS, "sampler")
     if not any(s in samplers_for(n) for n in ndfs for s in samplers):
         raise WptError(f"no NDF in {', '.join(ndfs)} has a sampler in {', '.join(samplers)}")
-    from wpt.core.bsdf import MASKINGS
+    from wpt.names import MASKINGS
 
     maskings = _names(args.masking, MASKINGS, "masking")
     kinds = _names(args.kind, KIND_NAMES, "kind")

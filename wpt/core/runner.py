@@ -1,6 +1,6 @@
 """numpy-facing wrappers that run the renderer's own Warp functions in small kernels.
 
-Used by :class:`wpt.core.ndf.NdfApi` and :class:`wpt.core.bsdf.Bsdf` (and through them by tests, reports and
+Used by :class:`wpt.ndf.NdfApi` and :class:`wpt.bsdf.Bsdf` (and through them by tests, reports and
 outside tools). One module with two generic kernels, instantiated for float32 and float64, holds
 every registered NDF and material kind, so a process compiles it once.
 """
@@ -14,15 +14,13 @@ import numpy as np
 import warp as wp
 
 from wpt import _warp
-
 from wpt.core import tables
-from wpt.core.bsdf import make_bsdf
-from wpt.core.ndf import NDFS, REGISTRY, SAMPLERS
+from wpt.core.bsdf import MaterialIds, make_bsdf
+from wpt.core.ndf import NDFS, REGISTRY, table_row
+from wpt.names import SAMPLERS
 
-_NDFS = [REGISTRY[n] for n in NDFS]
-_FNS = make_bsdf(_NDFS)
-_eval_f, _pdf_f, _sample_f = _FNS.eval_f, _FNS.pdf_f, _FNS.sample_f
-_ndf_d, _ndf_lambda, _ndf_sample, _ndf_pdf = _FNS.ndf
+_FNS = make_bsdf([REGISTRY[n] for n in NDFS])
+_ndf_d, _ndf_lambda, _ndf_sample, _ndf_pdf = _FNS.lobe.d, _FNS.lobe.smith_lambda, _FNS.lobe.sample_wm, _FNS.lobe.pdf_wm
 
 wp.set_module_options({"enable_backward": False})
 
@@ -69,7 +67,8 @@ def bsdf_kernel(
     a: wp.array(dtype=Any),
     b: wp.array(dtype=Any),
     u: wp.array(dtype=Any),
-    mats: wp.array2d(dtype=Any),
+    ids: wp.array(dtype=MaterialIds),
+    par: wp.array2d(dtype=Any),
     tab: wp.array2d(dtype=Any),
     out_v: wp.array(dtype=Any),
     out_s: wp.array(dtype=Any),
@@ -79,12 +78,15 @@ def bsdf_kernel(
     i = wp.tid()
     if op == -1 - _warp.SOURCE_TAG:  # see ndf_kernel
         return
+    lo = _FNS.lambda_o(a[i], ids, par, 0, tab)
     if op == 0:
-        out_v[i] = _eval_f(a[i], b[i], mats, 0, tab)
+        f, _p = _FNS.eval_pdf(a[i], b[i], lo, ids, par, 0, tab)
+        out_v[i] = f
     elif op == 1:
-        out_s[i] = _pdf_f(a[i], b[i], mats, 0, tab)
+        _f, p = _FNS.eval_pdf(a[i], b[i], lo, ids, par, 0, tab)
+        out_s[i] = p
     else:
-        wi, w, pdf, delta = _sample_f(a[i], u[i][0], u[i][1], mats, 0, tab)
+        wi, w, pdf, delta = _FNS.sample(a[i], u[i][0], u[i][1], lo, ids, par, 0, tab)
         out_v[i] = wi
         out_w[i] = w
         out_s[i] = pdf
@@ -100,7 +102,7 @@ for _f, _v3, _v2, _ in _TYPES.values():
     )
     wp.overload(
         bsdf_kernel,
-        {"a": wp.array(dtype=_v3), "b": wp.array(dtype=_v3), "u": wp.array(dtype=_v2), "mats": wp.array2d(dtype=_f),
+        {"a": wp.array(dtype=_v3), "b": wp.array(dtype=_v3), "u": wp.array(dtype=_v2), "par": wp.array2d(dtype=_f),
          "tab": wp.array2d(dtype=_f), "out_v": wp.array(dtype=_v3), "out_s": wp.array(dtype=_f),
          "out_w": wp.array(dtype=_v3), "out_flag": wp.array(dtype=int)},
     )
@@ -129,7 +131,7 @@ def run_ndf(op, ndf, alpha, a, b, u, sampler, precision):
     _warp.init()
     f, v3, v2, npf = _TYPES[precision]
     n = _count(a, b, u)
-    row = tables.ndf_row(ndf, alpha)[None, :]
+    row = table_row(ndf, alpha)[None, :]
     with _lock:
         out_v = wp.zeros(n, dtype=v3, device="cpu")
         out_s = wp.zeros(n, dtype=f, device="cpu")
@@ -143,7 +145,7 @@ def run_ndf(op, ndf, alpha, a, b, u, sampler, precision):
     return out_v.numpy() if op == "sample" else out_s.numpy()
 
 
-def run_bsdf(op, ndf, record, a, b, u, precision, row=None):
+def run_bsdf(op, ids, params, a, b, u, precision, row=None):
     """Run one BSDF function on arrays; returns (vec (N,3), scalar (N,), weight (N,3), delta flag (N,))."""
     _warp.init()
     f, v3, v2, npf = _TYPES[precision]
@@ -157,7 +159,7 @@ def run_bsdf(op, ndf, record, a, b, u, precision, row=None):
             bsdf_kernel,
             dim=n,
             inputs=[BSDF_OPS[op], _vecs(a, n, npf, v3), _vecs(b, n, npf, v3), _vecs(u, n, npf, v2, 2),
-                    wp.array(np.asarray(record)[None, :], dtype=f, device="cpu"),
+                    wp.array(ids, dtype=MaterialIds, device="cpu"), wp.array(np.asarray(params)[None, :], dtype=f, device="cpu"),
                     wp.array(np.asarray(row)[None, :], dtype=f, device="cpu"), *outs],
             device="cpu",
         )

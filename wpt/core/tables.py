@@ -76,7 +76,7 @@ def smith_lambda_quadrature(d, width: float, theta_o: np.ndarray) -> np.ndarray:
     """
     theta_o = np.asarray(theta_o, float)
     lo = np.pi / 2 - theta_o
-    x, w = _composite_gl(lo, np.full_like(lo, np.pi / 2), np.full_like(lo, width))
+    x, w = composite_gl(lo, np.full_like(lo, np.pi / 2), np.full_like(lo, width))
     so, co = np.sin(theta_o)[..., None], np.cos(theta_o)[..., None]
     A = so * np.sin(x)
     B = co * np.cos(x)

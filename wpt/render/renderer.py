@@ -25,12 +25,9 @@ import numpy as np
 import warp as wp
 
 from wpt import _warp
-
-from wpt.core import tables
-from wpt.core.bsdf import KIND_CONDUCTOR, KIND_DIFFUSE, KIND_PLASTIC, M_WIDTH, material_record, material_row
-from wpt.errors import WptError
+from wpt.core import bsdf, tables
 from wpt.core.ndf import NDFS, bundle
-from wpt.core.shading import DELTA_ALPHA
+from wpt.errors import WptError
 from wpt.scene.spec import SceneSpec
 
 ACCELS = ("auto", "wpt", "warp")
@@ -41,7 +38,6 @@ ACCELS = ("auto", "wpt", "warp")
 DEFAULT_ACCEL = {"cpu": "wpt", "cuda": "warp"}
 PASS_SPP = 8
 CHUNK_PIXELS = 4096
-_KIND_IDS = {"conductor": KIND_CONDUCTOR, "plastic": KIND_PLASTIC, "diffuse": KIND_DIFFUSE}
 _kernel_cache: dict = {}
 _kernel_lock = threading.Lock()
 
@@ -73,9 +69,9 @@ def check_device(device: str) -> str:
 
 
 def scene_config(scene: SceneSpec):
-    """(ndf names, kind ids, has_area, has_env): what the scene's kernel must contain."""
-    ndfs = tuple(n for n in NDFS if any(m.ndf == n and m.kind != "diffuse" for m in scene.materials))
-    kinds = tuple(sorted({_KIND_IDS[m.kind] for m in scene.materials}))
+    """(ndf names, kind names, has_area, has_env): what the scene's kernel must contain."""
+    ndfs = tuple(n for n in NDFS if any(m.ndf == n and bsdf.kind(m.kind).uses_ndf for m in scene.materials))
+    kinds = tuple(sorted({m.kind for m in scene.materials}, key=bsdf.kind_id))
     has_area = len(scene.area_lights) > 0
     has_env = any(c > 0 for c in scene.env_radiance)
     return ndfs, kinds, has_area, has_env
@@ -138,127 +134,81 @@ class Renderer:
         self.compile_seconds = time.perf_counter() - t
 
     def _upload(self):
+        from wpt.render.kernel import Film, Pass
+
         s, dev = self.scene, self.device
-        ndfs = self.config[0]
-        verts, faces, norms, fmat = [], [], [], []
-        parts = []  # (vertices, faces local to the mesh) in global face order, for wpt.accel.build
-        base = 0
-        for obj in s.objects:
-            v = np.asarray(obj.vertices, np.float64)
-            verts.append(v)
-            norms.append(np.asarray(obj.normals, np.float64))
-            faces.append(np.asarray(obj.faces, np.int64) + base)
-            parts.append((v, np.asarray(obj.faces, np.int64)))
-            fmat.append(np.full(len(obj.faces), obj.material, np.int32))
-            base += len(v)
-        lp0, le1, le2, ln, lle, larea = [], [], [], [], [], []
-        for light in s.area_lights:
-            v = np.asarray(light.vertices, np.float64)
-            f = np.asarray(light.faces, np.int64)
-            p0, p1, p2 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-            cr = np.cross(p1 - p0, p2 - p0)
-            area = 0.5 * np.linalg.norm(cr, axis=1)
-            n = cr / np.maximum(2 * area, 1e-30)[:, None]
-            k0 = sum(len(a) for a in larea)
-            verts.append(v)
-            norms.append(np.repeat(n[:1], len(v), 0) if len(n) else np.zeros_like(v))
-            faces.append(f + base)
-            parts.append((v, f))
-            fmat.append(-1 - (k0 + np.arange(len(f), dtype=np.int32)))
-            base += len(v)
-            lp0.append(p2), le1.append(p0 - p2), le2.append(p1 - p2), ln.append(n)
-            lle.append(np.tile(np.asarray(light.radiance, float), (len(f), 1)))
-            larea.append(area)
-        V = np.concatenate(verts).astype(np.float32)
-        F = np.concatenate(faces).astype(np.int32)
-        P = V[F]
-        fn = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-        fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
-        fmat = np.concatenate(fmat).astype(np.int32)
+        geo = _scene_geometry(s)
+        self.acc, self.surf = self._upload_surfaces(geo)
+        self.mats = _upload_materials(s.materials, self.config[0], dev)
+        self.lights = _upload_lights(geo, s.env_radiance, dev)
+        self.cam = _camera(s)
+        self.cam_struct = _camera_struct(self.cam, self.width, self.height)
+        self.film = Film()
+        self.film.accum = self.accum = wp.zeros(self.npix, dtype=wp.vec3, device=dev)
+        self.film.accum2 = self.accum2 = wp.zeros(self.npix, dtype=wp.vec3, device=dev)
+        self.film.bad = self.bad = wp.zeros(self.npix, dtype=int, device=dev)
+        self.film.rays = self.rays = wp.zeros(self.npix, dtype=wp.int64, device=dev)
+        self.pas = Pass()
+        self.pas.spp_stride, self.pas.seed = self.spp_stride, int(s.seed)
+        self.pas.max_depth, self.pas.rr_depth = int(s.max_depth), int(s.rr_depth)
+
+    def _upload_surfaces(self, geo):
+        """(Accel, Surfaces): the ray caster's data and the per-triangle shading records."""
+        from wpt.accel.traverse import Accel
+        from wpt.render.kernel import Surfaces
+
+        dev = self.device
+        V, F, fn, fmat = geo.vertices, geo.faces, geo.face_normals, geo.face_mat
+        surf = Surfaces()
         if self.accel == "wpt":
             from wpt.accel.build import build_cached
 
-            self.accel_data = ad = build_cached(parts)
-            self.acc = ad.upload(dev)
+            self.accel_data = ad = build_cached(geo.parts)
+            acc = ad.upload(dev)
             self.mesh = None
-            self.mesh_id = wp.uint64(0)
-            # shading data per triangle slot (shared by the instances of one shape; taken from
-            # the first instance's mesh, so only that copy's normals are ever read) and the
-            # material per instance (a light's: -1 - its first emitter, see kernels.material_of)
-            face0 = np.concatenate([[0], np.cumsum([len(f) for _, f in parts])])
-            slot_face = np.zeros(len(ad.tri_face), np.int64)
-            for j in range(len(ad.inst_mesh) - 1, -1, -1):
-                i = int(ad.inst_mesh[j])
-                n = len(parts[i][1])
-                slot_face[ad.inst_tri0[j]:ad.inst_tri0[j] + n] = face0[i] + ad.tri_face[ad.inst_tri0[j]:ad.inst_tri0[j] + n]
-            F, fn = F[slot_face], fn[slot_face]
-            fmat = fmat[face0[ad.inst_mesh]]
+            surf.mesh = wp.uint64(0)
+            slots, fmat = _slot_order(ad, geo.parts), fmat[geo.face0[ad.inst_mesh]]
+            F, fn = F[slots], fn[slots]
         else:
-            from wpt.accel.traverse import Accel
-
-            self.mesh = wp.Mesh(points=wp.array(V, dtype=wp.vec3, device=dev), indices=wp.array(F.reshape(-1), dtype=int, device=dev))
-            self.mesh_id = self.mesh.id
-            self.acc = Accel()
+            acc = Accel()
+            self.mesh = wp.Mesh(points=wp.array(V, dtype=wp.vec3, device=dev),
+                                indices=wp.array(F.reshape(-1), dtype=int, device=dev))
+            surf.mesh = self.mesh.id
         # per face (slot): its corners' vertex normals and its winding normal, one record, so that
         # a hit's shading frame takes one indexed read instead of face -> vertices -> normals
-        shade = np.concatenate([np.concatenate(norms)[F], fn[:, None, :]], axis=1)
-        self.face_shade = wp.array(shade.astype(np.float32), dtype=wp.vec3, device=dev)
-        self.face_mat = wp.array(fmat, dtype=int, device=dev)
+        shade = np.concatenate([geo.normals[F], fn[:, None, :]], axis=1)
+        surf.face_shade = self.face_shade = wp.array(shade.astype(np.float32), dtype=wp.vec3, device=dev)
+        surf.face_mat = self.face_mat = wp.array(fmat, dtype=int, device=dev)
+        self._upload_pixel_lists(surf)
+        return acc, surf
 
-        recs, rows, delta = [], [], []
-        for m in s.materials:
-            idx = ndfs.index(m.ndf) if m.ndf in ndfs else 0
-            recs.append(material_record(m.kind, idx, m.alpha, m.sampler, m.masking, m.fresnel, m.eta, m.k, m.base, m.coat_ior))
-            rows.append(material_row(m.kind, m.ndf, m.alpha, m.masking, m.sampler, m.coat_ior))
-            delta.append(1 if (m.kind == "conductor" and m.alpha < DELTA_ALPHA) else 0)
-        self.mats = wp.array(np.asarray(recs, np.float32).reshape(-1, M_WIDTH), dtype=float, device=dev)
-        self.tab = wp.array(np.asarray(rows, np.float32).reshape(-1, tables.TAB_WIDTH), dtype=float, device=dev)
-        self.mat_delta = wp.array(np.asarray(delta, np.int32), dtype=int, device=dev)
-
-        def arr(lst, shape=3):
-            a = np.concatenate(lst).astype(np.float32) if lst else np.zeros((1, shape), np.float32)
-            return wp.array(a, dtype=wp.vec3, device=dev)
-
-        self.light_p0, self.light_e1, self.light_e2 = arr(lp0), arr(le1), arr(le2)
-        self.light_n, self.light_le = arr(ln), arr(lle)
-        areas = np.concatenate(larea) if larea else np.zeros(0)
-        cdf = np.concatenate([[0.0], np.cumsum(areas)])
-        self.light_area = float(cdf[-1])
-        self.light_cdf = wp.array(cdf.astype(np.float32), dtype=float, device=dev)
-        self.cam = _camera(s)
-        # the camera packets' per-pixel triangle lists (wpt.accel.pixel_lists); span count -1: walk the BVH
+    def _upload_pixel_lists(self, surf):
+        """The camera packets' per-pixel triangle lists (wpt.accel.pixel_lists); span count -1:
+        walk the BVH."""
         from wpt.accel.pixel_lists import CAND_DTYPE, pixel_lists_cached
         from wpt.accel.traverse import Cand
 
+        dev = self.device
         span = np.array([[0, -1]], np.int32)
         cand = np.zeros(1, CAND_DTYPE)
         if self.accel == "wpt" and CAMERA_PACKETS and CAMERA_LISTS:
-            self.pixel_lists = pl = pixel_lists_cached(self.accel_data, *self.cam, self.width, self.height)
+            self.pixel_lists = pl = pixel_lists_cached(self.accel_data, *_camera(self.scene), self.width, self.height)
             span, cand = pl.span, (pl.cand if len(pl.cand) else cand)
         elif self.accel == "wpt" and CAMERA_PACKETS:
             span = np.tile(span, (self.npix, 1))
-        self.pix_span = wp.array(span, dtype=wp.vec2i, device=dev)
+        surf.pix_span = self.pix_span = wp.array(span, dtype=wp.vec2i, device=dev)
         self.pix_cand = wp.array(cand.view(Cand.numpy_dtype()), dtype=Cand, device=dev)
-        self.accum = wp.zeros(self.npix, dtype=wp.vec3, device=dev)
-        self.accum2 = wp.zeros(self.npix, dtype=wp.vec3, device=dev)
-        self.bad = wp.zeros(self.npix, dtype=int, device=dev)
-        self.rays = wp.zeros(self.npix, dtype=wp.int64, device=dev)
+        surf.pix_cand = wp.uint64(self.pix_cand.ptr or 0)
 
     def _launch(self, offset: int, count: int, s0: int, s1: int):
-        s, (o, f, r, u, th) = self.scene, self.cam
-        wp.launch(
-            self.kernel,
-            dim=count,
-            inputs=[
-                self.acc, self.mesh_id, self.face_shade, self.face_mat, self.mats, self.tab, self.mat_delta,
-                self.light_p0, self.light_e1, self.light_e2, self.light_n, self.light_le, self.light_cdf,
-                self.light_area, wp.vec3(*s.env_radiance), wp.vec3(*o), wp.vec3(*f), wp.vec3(*r), wp.vec3(*u),
-                th, self.width, self.height, offset, s0, s1, self.spp_stride, int(s.seed), int(s.max_depth),
-                int(s.rr_depth), self.accum, self.accum2, self.bad, self.rays, self.pix_span,
-                wp.uint64(self.pix_cand.ptr or 0),
-            ],
-            device=self.device,
-        )
+        from wpt.render.kernel import Pass
+
+        pas = Pass()
+        pas.pix_offset, pas.s_begin, pas.s_end = offset, s0, s1
+        pas.spp_stride, pas.seed, pas.max_depth, pas.rr_depth = (self.pas.spp_stride, self.pas.seed,
+                                                                 self.pas.max_depth, self.pas.rr_depth)
+        wp.launch(self.kernel, dim=count, device=self.device,
+                  inputs=[self.acc, self.surf, self.mats, self.lights, self.cam_struct, self.film, pas])
 
     def add_samples(self, s_begin: int, s_end: int, progress=None):
         """Accumulate samples [s_begin, s_end) of every pixel (in passes of PASS_SPP)."""
@@ -354,6 +304,119 @@ class Renderer:
     def ray_count(self) -> int:
         """Rays cast so far (closest-hit and shadow rays)."""
         return int(self.rays.numpy().sum())
+
+
+@dataclass
+class _Geometry:
+    """The scene's triangles in one list (objects, then lights), with what the upload needs."""
+
+    vertices: np.ndarray  # (V, 3) float32
+    faces: np.ndarray  # (F, 3) int32, global vertex indices
+    normals: np.ndarray  # (V, 3) shading normals
+    face_normals: np.ndarray  # (F, 3) winding normals
+    face_mat: np.ndarray  # (F,) material, or -1 - emitter for a light's faces
+    parts: list  # (vertices, faces local to the mesh) per mesh, for wpt.accel
+    face0: np.ndarray  # first global face of each mesh
+    emitters: dict  # p0, e1, e2, n, le, area per emitting triangle
+
+
+def _light_triangles(light):
+    """(vertices, faces, p0, e1, e2, unit normals, areas) of an area light's triangles."""
+    v = np.asarray(light.vertices, np.float64)
+    f = np.asarray(light.faces, np.int64)
+    p0, p1, p2 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    cr = np.cross(p1 - p0, p2 - p0)
+    area = 0.5 * np.linalg.norm(cr, axis=1)
+    n = cr / np.maximum(2 * area, 1e-30)[:, None]
+    return v, f, p2, p0 - p2, p1 - p2, n, area
+
+
+def _scene_geometry(s: SceneSpec) -> _Geometry:
+    verts, faces, norms, fmat, parts = [], [], [], [], []
+    em = {k: [] for k in ("p0", "e1", "e2", "n", "le", "area")}
+    base = 0
+    for obj in s.objects:
+        v = np.asarray(obj.vertices, np.float64)
+        verts.append(v)
+        norms.append(np.asarray(obj.normals, np.float64))
+        faces.append(np.asarray(obj.faces, np.int64) + base)
+        parts.append((v, np.asarray(obj.faces, np.int64)))
+        fmat.append(np.full(len(obj.faces), obj.material, np.int32))
+        base += len(v)
+    for light in s.area_lights:
+        v, f, p0, e1, e2, n, area = _light_triangles(light)
+        k0 = sum(len(a) for a in em["area"])
+        verts.append(v)
+        norms.append(np.repeat(n[:1], len(v), 0) if len(n) else np.zeros_like(v))
+        faces.append(f + base)
+        parts.append((v, f))
+        fmat.append(-1 - (k0 + np.arange(len(f), dtype=np.int32)))
+        base += len(v)
+        for key, val in zip(("p0", "e1", "e2", "n", "area"), (p0, e1, e2, n, area)):
+            em[key].append(val)
+        em["le"].append(np.tile(np.asarray(light.radiance, float), (len(f), 1)))
+    V = np.concatenate(verts).astype(np.float32)
+    F = np.concatenate(faces).astype(np.int32)
+    P = V[F]
+    fn = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
+    face0 = np.concatenate([[0], np.cumsum([len(f) for _, f in parts])])
+    return _Geometry(V, F, np.concatenate(norms), fn, np.concatenate(fmat).astype(np.int32), parts, face0, em)
+
+
+def _slot_order(ad, parts) -> np.ndarray:
+    """The global face of each triangle slot of wpt's BVH (shared by the instances of one shape;
+    taken from the first instance's mesh, so only that copy's normals are ever read)."""
+    face0 = np.concatenate([[0], np.cumsum([len(f) for _, f in parts])])
+    slot_face = np.zeros(len(ad.tri_face), np.int64)
+    for j in range(len(ad.inst_mesh) - 1, -1, -1):
+        i = int(ad.inst_mesh[j])
+        n = len(parts[i][1])
+        t0 = ad.inst_tri0[j]
+        slot_face[t0:t0 + n] = face0[i] + ad.tri_face[t0:t0 + n]
+    return slot_face
+
+
+def _upload_materials(materials, ndf_names, dev):
+    """The scene's materials as the kernel's :class:`wpt.render.kernel.Materials` (float32)."""
+    from wpt.render.kernel import Materials
+
+    ids, params, rows, delta = bsdf.material_arrays(materials, ndf_names)
+    mats = Materials()
+    mats.ids = wp.array(ids, dtype=bsdf.MaterialIds, device=dev)
+    mats.par = wp.array(params.astype(np.float32), dtype=float, device=dev)
+    mats.tab = wp.array(rows.astype(np.float32).reshape(-1, tables.TAB_WIDTH), dtype=float, device=dev)
+    mats.delta = wp.array(delta, dtype=int, device=dev)
+    return mats
+
+
+def _upload_lights(geo: _Geometry, env, dev):
+    """The emitting triangles and the environment as :class:`wpt.render.kernel.Lights`."""
+    from wpt.render.kernel import Lights
+
+    def vec3s(key):
+        lst = geo.emitters[key]
+        a = np.concatenate(lst).astype(np.float32) if lst else np.zeros((1, 3), np.float32)
+        return wp.array(a, dtype=wp.vec3, device=dev)
+
+    lights = Lights()
+    lights.p0, lights.e1, lights.e2, lights.n, lights.le = (vec3s(k) for k in ("p0", "e1", "e2", "n", "le"))
+    areas = np.concatenate(geo.emitters["area"]) if geo.emitters["area"] else np.zeros(0)
+    cdf = np.concatenate([[0.0], np.cumsum(areas)])
+    lights.area = float(cdf[-1])
+    lights.cdf = wp.array(cdf.astype(np.float32), dtype=float, device=dev)
+    lights.env = wp.vec3(*env)
+    return lights
+
+
+def _camera_struct(cam, width: int, height: int):
+    from wpt.render.kernel import Camera
+
+    o, f, r, u, th = cam
+    c = Camera()
+    c.origin, c.fwd, c.right, c.up = wp.vec3(*o), wp.vec3(*f), wp.vec3(*r), wp.vec3(*u)
+    c.tan_half_x, c.width, c.height = th, width, height
+    return c
 
 
 class ProgressBar:

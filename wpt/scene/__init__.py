@@ -30,11 +30,11 @@ from typing import Any
 
 import numpy as np
 
+from wpt import names
 from wpt.errors import WptError, unknown_choice
 from wpt.scene.spec import (
     CONDUCTORS,
     FRESNEL_MODES,
-    MATERIAL_KINDS,
     AreaLight,
     Camera,
     Ladder,
@@ -50,7 +50,7 @@ ROW_KINDS = ("metal", "plastic")
 #: Default roughness values of the ladder (0.1, 0.2, ..., 0.9).
 DEFAULT_ROUGHNESS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
 #: Short masking names used in output file names.
-MASKING_ABBREV = {"height-correlated": "hc", "separable": "sep", "vcavity": "vc"}
+MASKING_ABBREV = names.MASKINGS
 
 # Ladder layout constants (see README, "The default ladder").
 SPHERE_SPACING = 2.5
@@ -71,55 +71,30 @@ MAX_SEED = 2**31 - 1
 
 
 # --------------------------------------------------------------------------------------------
-# Registry look-ups (lazy: wpt.core.ndf / wpt.core.bsdf import warp)
+# Names (wpt.names: no Warp)
 # --------------------------------------------------------------------------------------------
 
 
 def ndf_names() -> tuple[str, ...]:
-    from wpt.core import ndf
-    return tuple(ndf.NDFS)
+    return tuple(names.NDFS)
 
 
 def masking_names() -> tuple[str, ...]:
-    from wpt.core import bsdf
-    return tuple(bsdf.MASKINGS)
+    return tuple(names.MASKINGS)
 
 
 def check_ndf(name: str) -> str:
-    names = ndf_names()
-    if name not in names:
-        raise unknown_choice("NDF", name, names)
-    return name
+    return names.check("NDF", name, names.NDFS)
 
 
 def check_masking(name: str) -> str:
-    names = masking_names()
-    if name not in names:
-        raise unknown_choice("masking", name, names)
-    return name
+    return names.check("masking", name, names.MASKINGS)
 
 
 def resolve_sampler(ndf_name: str, sampler: str | None) -> str:
     """The sampler to use for ``ndf_name``: ``sampler`` if that NDF supports it, its default if
-    ``sampler`` is None; otherwise a WptError that lists what the NDF supports."""
-    from wpt.core import ndf
-    check_ndf(ndf_name)
-    if sampler is None:
-        return ndf.default_sampler(ndf_name)
-    supported = tuple(ndf.samplers_for(ndf_name))
-    if sampler not in supported:
-        all_samplers = list(getattr(ndf, "SAMPLERS", ()))
-        for n in ndf.NDFS:
-            for s in ndf.samplers_for(n):
-                if s not in all_samplers:
-                    all_samplers.append(s)
-        if sampler not in all_samplers:
-            raise unknown_choice("sampler", sampler, all_samplers)
-        raise WptError(
-            f"sampler {sampler!r} is not available for NDF {ndf_name!r} "
-            f"(it supports: {', '.join(supported)})"
-        )
-    return sampler
+    ``sampler`` is None; otherwise the one error for a sampler the NDF does not have."""
+    return names.check_sampler(check_ndf(ndf_name), sampler)
 
 
 def check_ladder_material(name: str) -> str:
@@ -386,14 +361,14 @@ def ladder_row_materials(scene: SceneSpec) -> tuple[str, ...]:
     if scene.ladder is None:
         raise WptError(f"scene {scene.name!r} is not a ladder")
     n = len(scene.ladder.roughness)
-    names = []
+    row_names = []
     for j in range(len(scene.ladder.rows)):
         m = scene.materials[j * n]
         if m.kind == "plastic":
-            names.append("plastic")
+            row_names.append("plastic")
         else:
-            names.append(next((k for k, (eta, kk) in CONDUCTORS.items() if (eta, kk) == (m.eta, m.k)), "conductor"))
-    return tuple(names)
+            row_names.append(next((k for k, (eta, kk) in CONDUCTORS.items() if (eta, kk) == (m.eta, m.k)), "conductor"))
+    return tuple(row_names)
 
 
 def ladder_material(
@@ -714,7 +689,7 @@ def _parse_material(name: str, m: dict, f: _File, ndf_override: str | None, samp
     where = f"materials.{name}"
     f.table(m, where)
     f.check_keys(m, _MATERIAL_KEYS, where)
-    kind = f.string(m.get("kind", "conductor"), f"{where}.kind", MATERIAL_KINDS)
+    kind = f.string(m.get("kind", "conductor"), f"{where}.kind", tuple(names.MATERIAL_KINDS))
     fresnel = f.string(m.get("fresnel", "conductor"), f"{where}.fresnel", FRESNEL_MODES)
 
     if kind == "diffuse":
@@ -805,9 +780,9 @@ def _parse_general(data: dict, f: _File, base_dir: Path, *, ndf: str | None, sam
     env = f.vec3(env_t.get("radiance", 0.0), "environment.radiance", scalar_ok=True, nonneg=True)
 
     mats_t = f.table(data.get("materials", {}), "materials")
-    names = list(mats_t)
+    mat_names = list(mats_t)
     materials = tuple(
-        _parse_material(name, mats_t[name], f, ndf, sampler, masking) for name in names
+        _parse_material(name, mats_t[name], f, ndf, sampler, masking) for name in mat_names
     )
 
     def mesh_file(entry: dict, where: str):
@@ -831,9 +806,9 @@ def _parse_general(data: dict, f: _File, base_dir: Path, *, ndf: str | None, sam
         if "material" not in o:
             raise f.err(f"missing key '{where}.material'")
         mname = f.string(o["material"], f"{where}.material")
-        if mname not in names:
-            raise f.err(f"'{where}.material' names unknown material {mname!r} "
-                        f"(defined: {', '.join(names) if names else 'none'})")
+        if mname not in mat_names:
+            raise f.err(f"'{where}.material' mat_names unknown material {mname!r} "
+                        f"(defined: {', '.join(mat_names) if mat_names else 'none'})")
         if typ == "sphere":
             center = f.vec3(o.get("center", [0, 0, 0]), f"{where}.center")
             radius = f.number(o.get("radius", 1.0), f"{where}.radius", positive=True)
@@ -853,7 +828,7 @@ def _parse_general(data: dict, f: _File, base_dir: Path, *, ndf: str | None, sam
             if "file" not in o:
                 raise f.err(f"missing key '{where}.file'")
             v, fc, n = mesh_file(o, where)
-        objects.append(MeshObject(v, fc, n, material=names.index(mname), name=f"{typ}_{idx}"))
+        objects.append(MeshObject(v, fc, n, material=mat_names.index(mname), name=f"{typ}_{idx}"))
 
     lights_v = data.get("lights", [])
     if not isinstance(lights_v, list):

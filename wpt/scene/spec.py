@@ -10,18 +10,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from wpt import names
+from wpt.names import CONDUCTORS, FRESNEL_MODES  # noqa: F401 (re-exported: the scene's vocabulary)
+
 Vec3 = tuple[float, float, float]
 
-#: Conductor presets: RGB complex index of refraction (eta, k) at roughly 650/550/450 nm.
-CONDUCTORS: dict[str, tuple[Vec3, Vec3]] = {
-    "gold": ((0.143, 0.374, 1.442), (3.983, 2.385, 1.603)),
-    "silver": ((0.155, 0.117, 0.138), (4.828, 3.122, 2.147)),
-    "copper": ((0.200, 0.924, 1.102), (3.912, 2.452, 2.142)),
-    "aluminium": ((1.657, 0.880, 0.521), (9.224, 6.270, 4.837)),
-}
-
-MATERIAL_KINDS = ("conductor", "plastic", "diffuse")
-FRESNEL_MODES = ("conductor", "one")
+MATERIAL_KINDS = tuple(names.MATERIAL_KINDS)
 
 
 @dataclass(frozen=True)

@@ -72,12 +72,14 @@ class MaterialKind:
     """One material kind: ``make(lobe)`` builds its :class:`KindFunctions` on the microfacet lobe
     of the kernel's NDFs (:func:`wpt.core.bsdf.microfacet.make_lobe`); ``table_row(material, row)``
     fills the kind's columns of a float64 table row (None: it has none); ``is_delta(material)``
-    says whether a material of the kind is purely specular (no next-event estimation)."""
+    says whether a material of the kind is purely specular (no next-event estimation);
+    ``uses_ndf`` whether its materials' ``ndf`` matters (the kernel then holds that NDF)."""
 
     name: str
     make: Callable
     table_row: Callable | None = None
     is_delta: Callable = lambda material: False
+    uses_ndf: bool = True
 
 
 def ids_record(kind: str, ndf_index: int, sampler: str, masking: str, fresnel: str) -> np.ndarray:

@@ -23,11 +23,33 @@ from typing import Any, NamedTuple
 
 import warp as wp
 
-from wpt.core.bsdf.material import (FRESNEL_CONDUCTOR, FRESNEL_ONE, MASK_SEP, MASK_VCAV, P_ALPHA, P_ETA, P_IOR, P_K,
-                                    SAMPLER_COSINE, SAMPLER_UNIFORM, SAMPLER_VNDF, MaterialIds, param3)
+from wpt.core.bsdf.material import (
+    FRESNEL_CONDUCTOR,
+    FRESNEL_ONE,
+    MASK_SEP,
+    MASK_VCAV,
+    P_ALPHA,
+    P_ETA,
+    P_IOR,
+    P_K,
+    SAMPLER_COSINE,
+    SAMPLER_UNIFORM,
+    SAMPLER_VNDF,
+    MaterialIds,
+    param3,
+)
 from wpt.core.ndf._common import dcos_density, vndf_density
-from wpt.core.shading import (DELTA_ALPHA, cosine_hemisphere_pdf, fresnel_conductor3, fresnel_dielectric, half_vector,
-                              reflect, sample_cosine_hemisphere, sample_uniform_hemisphere, uniform_hemisphere_pdf)
+from wpt.core.shading import (
+    DELTA_ALPHA,
+    cosine_hemisphere_pdf,
+    fresnel_conductor3,
+    fresnel_dielectric,
+    half_vector,
+    reflect,
+    sample_cosine_hemisphere,
+    sample_uniform_hemisphere,
+    uniform_hemisphere_pdf,
+)
 
 
 class Lobe(NamedTuple):

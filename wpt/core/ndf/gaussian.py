@@ -28,8 +28,8 @@ have pdf 0 in both functions.
 
 from typing import Any
 
-import warp as wp
 import numpy as np
+import warp as wp
 
 from wpt.core import tables
 from wpt.core.ndf._common import clamp_alpha, from_spherical, tabulated_lambda

@@ -18,9 +18,10 @@ precision near the pole; pdf D cos.
 
 from typing import Any
 
-import warp as wp
 import numpy as np
+import warp as wp
 
+from wpt.core import tables
 from wpt.core.ndf._common import from_spherical, make_pdf_dcos, tabulated_lambda
 from wpt.core.shading import MIN_ALPHA, PI, expm1_, log1p_, sin2_theta
 

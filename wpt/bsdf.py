@@ -1,0 +1,103 @@
+"""Materials from Python, on numpy arrays: ``wpt.bsdf.make("conductor", ndf="ggx", roughness=0.5)``.
+
+Each method runs the renderer's own Warp functions (:mod:`wpt.core.bsdf`) in a kernel
+(:mod:`wpt.core.runner`); ``precision="float64"`` runs the same generic functions in double
+precision. Arguments are checked first; a bad one raises :class:`wpt.errors.WptError` naming it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wpt import names
+from wpt.core import bsdf as core_bsdf
+from wpt.core import runner
+from wpt.core.ndf import NDFS
+from wpt.core.shading import DELTA_ALPHA
+from wpt.errors import WptError
+from wpt.scene.spec import Material
+
+MASKINGS: tuple[str, ...] = tuple(names.MASKINGS)
+KINDS: tuple[str, ...] = tuple(names.MATERIAL_KINDS)
+FRESNELS: tuple[str, ...] = names.FRESNEL_MODES
+__all__ = ["Bsdf", "make", "MASKINGS", "KINDS", "FRESNELS"]
+
+
+class Bsdf:
+    """numpy-facing BRDF (see :func:`make`). Arrays: wo, wi (N, 3) local; u (N, 2)."""
+
+    def __init__(self, material: Material, precision: str):
+        self.material, self.precision = material, precision
+        self.kind, self.ndf, self.alpha = material.kind, material.ndf, material.alpha
+        self.masking, self.sampler, self.fresnel = material.masking, material.sampler, material.fresnel
+        ids, params, rows, _delta = core_bsdf.material_arrays([material], NDFS)
+        self.ids, self.params, self.row = ids, params[0], rows[0]
+
+    def __repr__(self):
+        return f"Bsdf({self.kind}, ndf={self.ndf}, alpha={self.alpha}, masking={self.masking}, sampler={self.sampler})"
+
+    @property
+    def is_delta(self) -> bool:
+        return self.alpha < DELTA_ALPHA and self.kind != "diffuse"
+
+    def _run(self, op, wo, wi, u):
+        return runner.run_bsdf(op, self.ids, self.params, wo, wi, u, self.precision, self.row)
+
+    def eval(self, wo, wi) -> np.ndarray:
+        """f(wo, wi) |cos theta_i|, shape (N, 3) (0 for a delta lobe)."""
+        return self._run("eval", wo, wi, None)[0]
+
+    def pdf(self, wo, wi) -> np.ndarray:
+        """Density of ``sample`` at wi per unit solid angle, shape (N,)."""
+        return self._run("pdf", wo, wi, None)[1]
+
+    def sample(self, wo, u):
+        """(wi, weight, pdf): wi (N, 3) (zero vector for a failed sample), weight = f |cos_i| / pdf
+        (N, 3), pdf (N,) (0 for delta samples, whose weight is F)."""
+        res = self._run("sample", wo, None, u)
+        return res[0], res[2], res[1]
+
+
+def _alpha(roughness, alpha) -> float:
+    if roughness is not None and alpha is not None:
+        raise WptError("give either roughness or alpha, not both")
+    if alpha is None:
+        roughness = 0.5 if roughness is None else roughness
+        if not 0.0 <= roughness <= 1.0:
+            raise WptError(f"roughness {roughness} is outside [0, 1]")
+        alpha = roughness * roughness
+    if not 0.0 <= alpha <= 1.0:
+        raise WptError(f"alpha {alpha} is outside [0, 1]")
+    return float(alpha)
+
+
+def make(
+    kind: str,
+    ndf: str = "ggx",
+    roughness: float | None = None,
+    alpha: float | None = None,
+    masking: str = "height-correlated",
+    sampler: str | None = None,
+    fresnel: str = "conductor",
+    eta=names.CONDUCTORS["gold"][0],
+    k=names.CONDUCTORS["gold"][1],
+    base=(0.8, 0.8, 0.8),
+    coat_ior: float = 1.5,
+    precision: str = "float32",
+) -> Bsdf:
+    """A numpy-facing BRDF running the renderer's Warp functions.
+
+    Give the perceptual ``roughness`` r in [0, 1] (alpha = r**2, Unreal/Disney) or ``alpha``
+    directly. ``sampler`` defaults to the NDF's default (``vndf`` where it exists, else ``dcos``).
+    Defaults for eta/k are gold; ``base``/``coat_ior`` are used by ``plastic``.
+    """
+    names.check("material kind", kind, names.MATERIAL_KINDS)
+    names.check("NDF", ndf, names.NDFS)
+    names.check("masking", masking, names.MASKINGS)
+    names.check("fresnel", fresnel, names.FRESNEL_MODES)
+    names.check("precision", precision, names.PRECISIONS)
+    a = _alpha(roughness, alpha)
+    sampler = names.check_sampler(ndf, sampler)
+    material = Material(kind=kind, ndf=ndf, roughness=float(np.sqrt(a)), alpha=a, sampler=sampler, masking=masking,
+                        fresnel=fresnel, eta=tuple(eta), k=tuple(k), base=tuple(base), coat_ior=coat_ior)
+    return Bsdf(material, precision)

@@ -52,6 +52,8 @@ the primitives in leaf order: each leaf's range of it starts at the leaf's ``fir
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from wpt.accel.layout import MAX_DEPTH, Blas, _leaf_ref
@@ -242,18 +244,8 @@ def build_bvh_binned(tlo: np.ndarray, thi: np.ndarray, leaf_size: int = 4, bins:
     permutation of ``range(n)`` in leaf order. ``bins`` is the number of equal-width centroid
     bins per axis and node (Wald 2007 uses 16 to 32).
     """
-    tlo = np.ascontiguousarray(tlo, np.float64).reshape(-1, 3)
-    thi = np.ascontiguousarray(thi, np.float64).reshape(-1, 3)
+    tlo, thi, leaf_size = _checked_inputs(tlo, thi, leaf_size, bins)
     n = len(tlo)
-    if len(thi) != n:
-        raise ValueError("tlo and thi must have the same length")
-    if not (np.isfinite(tlo).all() and np.isfinite(thi).all()):
-        raise ValueError("primitive boxes must be finite")
-    if leaf_size < 1:
-        raise ValueError("leaf_size must be at least 1")
-    if bins < 2:
-        raise ValueError("bins must be at least 2")
-    leaf_size = min(int(leaf_size), MAX_LEAF)
     sah_leaf_max = min(2 * leaf_size, MAX_LEAF)
 
     # nodes as (lo, -hi) boxes of slot 0 and slot 1; a binary tree over n >= 1 primitives has
@@ -280,152 +272,237 @@ def build_bvh_binned(tlo: np.ndarray, thi: np.ndarray, leaf_size: int = 4, bins:
     work = np.empty((3, 6, n))
     scratch = np.empty((5, 3 * n), np.int64)
     iota = np.arange(n)
-    # the level's open segments: parent node and slot they fill, first index in tri_order, size,
-    # box (known from the parent's split)
-    seg_parent = np.zeros(1, np.int64)
-    seg_slot = np.zeros(1, np.int64)
-    seg_first = np.zeros(1, np.int64)
-    seg_cnt = np.array([n], np.int64)
-    seg_box = box0[:1].T.copy()  # (6, segments)
+    seg = _Segments(
+        parent=np.zeros(1, np.int64),
+        slot=np.zeros(1, np.int64),
+        first=np.zeros(1, np.int64),
+        cnt=np.array([n], np.int64),
+        box=box0[:1].T.copy(),
+    )
     depth = 0
-    while len(seg_cnt):
-        k = len(seg_cnt)
-        m = lists.shape[1]
-        start = _xcumsum(seg_cnt)
-
-        # the best split of every segment: binned SAH (Wald 2007) for segments with more
-        # entries than bins, a full sweep for the others; in chunks of segments that bound
-        # the per-bin arrays
-        best = np.empty(k)
-        ax = np.empty(k, np.int64)
-        nl = np.empty(k, np.int64)
-        lbox = np.empty((6, k))
-        rbox = np.empty((6, k))
-        cext = np.empty((3, k))
-
-        def put(sel, res):
-            best[sel], ax[sel], nl[sel] = res[:3]
-            lbox[:, sel], rbox[:, sel], cext[:, sel] = res[3:]
-
-        large = np.flatnonzero(seg_cnt > bins)
-        if len(large):
-            if len(large) == k:
-                ll, lstart = lists, start
-            else:  # the large segments' entries, compacted
-                sel = _ragged_arange(start[large], seg_cnt[large])
-                ll = np.stack([np.take(lists[a], sel) for a in range(3)])
-                lstart = _xcumsum(seg_cnt[large])
-            ml = ll.shape[1]
-            dl = [work[a, :, :ml] for a in range(3)]  # the primitives' boxes along each list
-            for a in range(3):
-                for q in range(6):
-                    np.take(prim[q], ll[a], out=dl[a][q], mode="clip")  # (mode="raise" buffers)
-            per = max(1, CHUNK_CELLS // bins)
-            for s0 in range(0, len(large), per):
-                s1 = min(len(large), s0 + per)
-                e0 = int(lstart[s0])
-                e1 = int(lstart[s1]) if s1 < len(large) else ml
-                put(large[s0:s1], _binned_splits([d[:, e0:e1] for d in dl], seg_cnt[large[s0:s1]], bins))
-        # small segments by size class (padded to a power of two), in chunks
-        size_class = np.maximum(np.ceil(np.log2(np.maximum(seg_cnt, 1))), 3).astype(np.int64)
-        size_class[seg_cnt > bins] = -1
-        for cl in np.flatnonzero(np.bincount(size_class[size_class >= 0], minlength=1)):  # np.unique imports numpy.ma
-            small = np.flatnonzero(size_class == cl)
-            per = max(1, CHUNK_CELLS >> int(cl))
-            for s0 in range(0, len(small), per):
-                sel = small[s0:s0 + per]
-                put(sel, _sweep_splits(prim, lists, start[sel], seg_cnt[sel]))
-
-        area = _area6(seg_box)
+    while len(seg.cnt):
+        start = _xcumsum(seg.cnt)
+        best, ax, nl, lbox, rbox, cext = _level_splits(prim, lists, start, seg.cnt, bins, work)
         no_plane = ~np.isfinite(best)  # all centroids coincide
-        with np.errstate(divide="ignore", invalid="ignore"):
-            sah_leaf = (seg_cnt <= sah_leaf_max) & (area > 0) & (best / area + 1.0 >= seg_cnt)
-        leaf = (
-            (seg_cnt <= leaf_size)
-            | ((depth >= MAX_DEPTH) & (seg_cnt <= MAX_LEAF))
-            | (no_plane & (seg_cnt <= MAX_LEAF))
-            | sah_leaf
-        )
+        leaf = _leaf_segments(seg, best, no_plane, depth, leaf_size, sah_leaf_max)
         # object-median splits: no separating plane, or too deep for more SAH
         median = ~leaf & (no_plane | (depth >= MAX_DEPTH))
         if median.any():
-            ax = np.where(median, np.argmax(cext, axis=0), ax)
-            nl = np.where(median, seg_cnt // 2, nl)
-            for a in range(3):
-                sel = median & (ax == a)
-                if sel.any():  # child boxes: reductions over [start, start + nl) and the rest
-                    bounds = np.stack([start, start + np.where(leaf, 0, nl)], axis=1).reshape(-1)
-                    d = np.stack([np.take(prim[q], lists[a]) for q in range(6)])
-                    red = np.minimum.reduceat(d, bounds, axis=1)
-                    lbox[:, sel] = red[:, 0::2][:, sel]
-                    rbox[:, sel] = red[:, 1::2][:, sel]
+            ax, nl = _median_splits(prim, lists, start, seg.cnt, leaf, median, cext, ax, nl, lbox, rbox)
         nl = np.where(leaf, 0, nl)
-        nr = seg_cnt - nl
 
-        # this level's segments into their parents' slots
+        # this level's segments into their parents' slots, its inner segments as new nodes
         inner = np.flatnonzero(~leaf)
-        ni = len(inner)
         node_of = n_nodes + np.cumsum(~leaf) - 1  # node index of each inner segment
-        ids = node_of[inner]
-        refs = -1 - ((seg_first << 3) | seg_cnt)
-        refs[inner] = ids
-        child[seg_parent, seg_slot] = refs
-        n_nodes += ni
-        box0[ids] = lbox[:, inner].T
-        box1[ids] = rbox[:, inner].T
+        _link_segments(seg, inner, node_of, lbox, rbox, box0, box1, child)
+        n_nodes += len(inner)
 
-        # children: 2 per segment (a leaf segment: left empty, right = itself)
-        ch_first = np.stack([seg_first, seg_first + nl], axis=1).reshape(-1)
-        ch_cnt = np.stack([nl, nr], axis=1).reshape(-1)
-        ch_inner = np.repeat(~leaf, 2)
-        ch_big = ch_inner & (ch_cnt > leaf_size)
-        small = np.flatnonzero(ch_inner & ~ch_big)  # children that are leaves by their size
-        ch_node = np.repeat(node_of, 2)
-        child[ch_node[small], small & 1] = -1 - ((ch_first[small] << 3) | ch_cnt[small])
-        # where each child's entries go in the next level's lists: the children that stay open
-        # first, in order, then the others (cut off below)
+        ch_first, ch_cnt, ch_node, ch_big = _children(seg, leaf, nl, node_of, leaf_size, child)
         big = np.flatnonzero(ch_big)
         rest = np.flatnonzero(~ch_big)
-        m_next = int(ch_cnt[big].sum())
-        ch_pos = np.empty(2 * k, np.int64)
-        ch_pos[big] = _xcumsum(ch_cnt[big])
-        ch_pos[rest] = m_next + _xcumsum(ch_cnt[rest])
-
-        # stable partition of every list: the left child is the first nl entries of the
-        # segment in the chosen axis's list; the other lists follow by primitive
-        go_left = np.zeros(n, bool)
-        go_left[lists[np.repeat(ax[inner], nl[inner]), _ragged_arange(start[inner], nl[inner])]] = True
-        left = go_left[lists]  # (3, m)
-        before, pos, rpos = (scratch[i, :3 * m].reshape(3, m) for i in range(3))
-        np.cumsum(left, axis=1, out=before)
-        before -= left  # left entries before each entry in its list
-        b0 = before[:, start]  # ... before each segment
-        # an entry's new place: left ones at (their child's place) + (left entries before them
-        # in the segment), right ones likewise with the right entries before them
-        lbase = ch_pos[0::2] - b0 + (np.arange(3) * m)[:, None]
-        rbase = ch_pos[1::2] - start + b0 + (np.arange(3) * m)[:, None]
-        sid = np.repeat(np.arange(k), seg_cnt)
-        buf = scratch[3 + (depth & 1), :3 * m].reshape(3, m)  # the lists' two buffers alternate
-        for a in range(3):
-            np.take(lbase[a], sid, out=pos[a], mode="clip")
-            pos[a] += before[a]
-            before[a] -= iota[:m]
-            np.take(rbase[a], sid, out=rpos[a], mode="clip")
-            rpos[a] -= before[a]
-            np.copyto(rpos[a], pos[a], where=left[a])
-            buf.reshape(-1)[rpos[a]] = lists[a]
+        ch_pos, m_next = _child_positions(ch_cnt, big, rest)
+        left = _left_entries(lists, n, ax, nl, start, inner)
+        buf = _stable_partition(lists, left, start, seg.cnt, ch_pos, scratch, depth & 1, iota)
         lists = buf[:, :m_next]
         # the entries of leaves to their final places
         tri_order[_ragged_arange(ch_first[rest], ch_cnt[rest])] = buf[0, m_next:]
 
-        seg_parent = ch_node[big]
-        seg_slot = big & 1
-        seg_first = ch_first[big]
-        seg_cnt = ch_cnt[big]
-        seg_box = np.stack([lbox, rbox], axis=2).reshape(6, -1)[:, big]
+        seg = _Segments(
+            parent=ch_node[big],
+            slot=big & 1,
+            first=ch_first[big],
+            cnt=ch_cnt[big],
+            box=np.stack([lbox, rbox], axis=2).reshape(6, -1)[:, big],
+        )
         depth += 1
 
     return _assemble(box0, box1, child, n_nodes, tri_order)
+
+
+@dataclass
+class _Segments:
+    """The open segments of one level: each one fills a slot of a node made on an earlier level
+    (or the root holder's slot 0), and its primitives are a range of that level's lists."""
+
+    parent: np.ndarray  # (k,) node whose slot the segment fills
+    slot: np.ndarray  # (k,) 0 or 1
+    first: np.ndarray  # (k,) first index of the segment's primitives in tri_order
+    cnt: np.ndarray  # (k,) number of primitives
+    box: np.ndarray  # (6, k) bounds as (lo, -hi), known from the parent's split
+
+
+def _checked_inputs(tlo, thi, leaf_size: int, bins: int):
+    """The primitive boxes as contiguous (n, 3) float64 arrays and ``leaf_size`` capped at
+    :data:`MAX_LEAF`; raises ValueError on boxes of different counts or non-finite
+    coordinates, ``leaf_size < 1`` or ``bins < 2``."""
+    tlo = np.ascontiguousarray(tlo, np.float64).reshape(-1, 3)
+    thi = np.ascontiguousarray(thi, np.float64).reshape(-1, 3)
+    if len(thi) != len(tlo):
+        raise ValueError("tlo and thi must have the same length")
+    if not (np.isfinite(tlo).all() and np.isfinite(thi).all()):
+        raise ValueError("primitive boxes must be finite")
+    if leaf_size < 1:
+        raise ValueError("leaf_size must be at least 1")
+    if bins < 2:
+        raise ValueError("bins must be at least 2")
+    return tlo, thi, min(int(leaf_size), MAX_LEAF)
+
+
+def _level_splits(prim, lists, start, cnt, bins: int, work):
+    """The best split of every segment of a level (``cnt`` entries from ``start`` in the sorted
+    ``lists``; ``prim``: (6, n) primitive boxes as (lo, -hi); ``work``: a (3, 6, n) buffer):
+    binned SAH (Wald 2007) for segments with more entries than bins, a full sweep for the
+    others; in chunks of segments that bound the per-bin arrays. Returns what
+    :func:`_binned_splits` returns, for all the segments."""
+    k = len(cnt)
+    best = np.empty(k)
+    ax = np.empty(k, np.int64)
+    nl = np.empty(k, np.int64)
+    lbox = np.empty((6, k))
+    rbox = np.empty((6, k))
+    cext = np.empty((3, k))
+
+    def put(sel, res):
+        best[sel], ax[sel], nl[sel] = res[:3]
+        lbox[:, sel], rbox[:, sel], cext[:, sel] = res[3:]
+
+    large = np.flatnonzero(cnt > bins)
+    if len(large):
+        if len(large) == k:
+            ll, lstart = lists, start
+        else:  # the large segments' entries, compacted
+            sel = _ragged_arange(start[large], cnt[large])
+            ll = np.stack([np.take(lists[a], sel) for a in range(3)])
+            lstart = _xcumsum(cnt[large])
+        ml = ll.shape[1]
+        dl = [work[a, :, :ml] for a in range(3)]  # the primitives' boxes along each list
+        for a in range(3):
+            for q in range(6):
+                np.take(prim[q], ll[a], out=dl[a][q], mode="clip")  # (mode="raise" buffers)
+        per = max(1, CHUNK_CELLS // bins)
+        for s0 in range(0, len(large), per):
+            s1 = min(len(large), s0 + per)
+            e0 = int(lstart[s0])
+            e1 = int(lstart[s1]) if s1 < len(large) else ml
+            put(large[s0:s1], _binned_splits([d[:, e0:e1] for d in dl], cnt[large[s0:s1]], bins))
+    # small segments by size class (padded to a power of two), in chunks
+    size_class = np.maximum(np.ceil(np.log2(np.maximum(cnt, 1))), 3).astype(np.int64)
+    size_class[cnt > bins] = -1
+    for cl in np.flatnonzero(np.bincount(size_class[size_class >= 0], minlength=1)):  # np.unique imports numpy.ma
+        small = np.flatnonzero(size_class == cl)
+        per = max(1, CHUNK_CELLS >> int(cl))
+        for s0 in range(0, len(small), per):
+            sel = small[s0:s0 + per]
+            put(sel, _sweep_splits(prim, lists, start[sel], cnt[sel]))
+    return best, ax, nl, lbox, rbox, cext
+
+
+def _leaf_segments(seg: _Segments, best, no_plane, depth: int, leaf_size: int, sah_leaf_max: int):
+    """Which segments become leaves (build_bvh's rule, see the module docstring), given their
+    best split costs ``best`` and where no plane separates their centroids (``no_plane``)."""
+    area = _area6(seg.box)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sah_leaf = (seg.cnt <= sah_leaf_max) & (area > 0) & (best / area + 1.0 >= seg.cnt)
+    return (
+        (seg.cnt <= leaf_size)
+        | ((depth >= MAX_DEPTH) & (seg.cnt <= MAX_LEAF))
+        | (no_plane & (seg.cnt <= MAX_LEAF))
+        | sah_leaf
+    )
+
+
+def _median_splits(prim, lists, start, cnt, leaf, median, cext, ax, nl, lbox, rbox):
+    """Object-median splits of the ``median`` segments: half their entries (rounded down) left,
+    along their widest centroid axis. Writes those segments' child boxes into ``lbox`` and
+    ``rbox`` and returns the updated axes and left counts."""
+    ax = np.where(median, np.argmax(cext, axis=0), ax)
+    nl = np.where(median, cnt // 2, nl)
+    for a in range(3):
+        sel = median & (ax == a)
+        if sel.any():  # child boxes: reductions over [start, start + nl) and the rest
+            bounds = np.stack([start, start + np.where(leaf, 0, nl)], axis=1).reshape(-1)
+            d = np.stack([np.take(prim[q], lists[a]) for q in range(6)])
+            red = np.minimum.reduceat(d, bounds, axis=1)
+            lbox[:, sel] = red[:, 0::2][:, sel]
+            rbox[:, sel] = red[:, 1::2][:, sel]
+    return ax, nl
+
+
+def _link_segments(seg: _Segments, inner, node_of, lbox, rbox, box0, box1, child) -> None:
+    """Writes every segment's reference into its parent's slot (the node ``node_of`` made for an
+    ``inner`` segment, a leaf reference for the others) and the new nodes' child boxes."""
+    ids = node_of[inner]
+    refs = -1 - ((seg.first << 3) | seg.cnt)
+    refs[inner] = ids
+    child[seg.parent, seg.slot] = refs
+    box0[ids] = lbox[:, inner].T
+    box1[ids] = rbox[:, inner].T
+
+
+def _children(seg: _Segments, leaf, nl, node_of, leaf_size: int, child):
+    """The two children of every segment, interleaved (segment i's left child at 2i, right at
+    2i + 1; a leaf segment's are an empty left one and itself on the right). Writes the leaf
+    references of the inner segments' children that are leaves by their size into their
+    nodes' slots. Returns the children's first indices in tri_order, counts, nodes and
+    which of them stay open (the next level's segments)."""
+    nr = seg.cnt - nl
+    ch_first = np.stack([seg.first, seg.first + nl], axis=1).reshape(-1)
+    ch_cnt = np.stack([nl, nr], axis=1).reshape(-1)
+    ch_inner = np.repeat(~leaf, 2)
+    ch_big = ch_inner & (ch_cnt > leaf_size)
+    small = np.flatnonzero(ch_inner & ~ch_big)  # children that are leaves by their size
+    ch_node = np.repeat(node_of, 2)
+    child[ch_node[small], small & 1] = -1 - ((ch_first[small] << 3) | ch_cnt[small])
+    return ch_first, ch_cnt, ch_node, ch_big
+
+
+def _child_positions(ch_cnt, big, rest):
+    """Where each child's entries go in the next level's lists: the children that stay open
+    (``big``) first, in order, then the others (``rest``, cut off from the lists). Returns the
+    positions and the next level's list length."""
+    m_next = int(ch_cnt[big].sum())
+    ch_pos = np.empty(len(ch_cnt), np.int64)
+    ch_pos[big] = _xcumsum(ch_cnt[big])
+    ch_pos[rest] = m_next + _xcumsum(ch_cnt[rest])
+    return ch_pos, m_next
+
+
+def _left_entries(lists, n: int, ax, nl, start, inner):
+    """(3, m) mask of the entries of ``lists`` that go to a left child: the left child of an
+    inner segment is the first ``nl`` entries of the segment in the list of its split axis, and
+    the other lists follow by primitive."""
+    go_left = np.zeros(n, bool)
+    go_left[lists[np.repeat(ax[inner], nl[inner]), _ragged_arange(start[inner], nl[inner])]] = True
+    return go_left[lists]
+
+
+def _stable_partition(lists, left, start, cnt, ch_pos, scratch, buffer: int, iota):
+    """Stable partition of every list: each segment's ``left`` entries to its left child's place
+    ``ch_pos[2i]``, the others to its right child's ``ch_pos[2i + 1]``, each side in its order.
+    ``scratch`` is the (5, 3n) int64 buffer: rows 0-2 for temporaries, and the result, (3, m),
+    in row ``3 + buffer`` (the caller alternates the two so that the input lists, a view of
+    the other row, are not overwritten); ``iota`` is ``arange(n)``."""
+    k = len(cnt)
+    m = lists.shape[1]
+    before, pos, rpos = (scratch[i, :3 * m].reshape(3, m) for i in range(3))
+    np.cumsum(left, axis=1, out=before)
+    before -= left  # left entries before each entry in its list
+    b0 = before[:, start]  # ... before each segment
+    # an entry's new place: left ones at (their child's place) + (left entries before them
+    # in the segment), right ones likewise with the right entries before them
+    lbase = ch_pos[0::2] - b0 + (np.arange(3) * m)[:, None]
+    rbase = ch_pos[1::2] - start + b0 + (np.arange(3) * m)[:, None]
+    sid = np.repeat(np.arange(k), cnt)
+    buf = scratch[3 + buffer, :3 * m].reshape(3, m)
+    for a in range(3):
+        np.take(lbase[a], sid, out=pos[a], mode="clip")
+        pos[a] += before[a]
+        before[a] -= iota[:m]
+        np.take(rbase[a], sid, out=rpos[a], mode="clip")
+        rpos[a] -= before[a]
+        np.copyto(rpos[a], pos[a], where=left[a])
+        buf.reshape(-1)[rpos[a]] = lists[a]
+    return buf
 
 
 def _assemble(box0, box1, child, n_nodes, tri_order) -> Blas:

@@ -394,3 +394,30 @@ def test_disk_cached_coat_albedo_is_the_quadrature(tmp_path, monkeypatch):
     assert len(list((tmp_path / "coat").iterdir())) == 1
     other = wpt.core.bsdf.plastic.coat_albedo("ggx", 0.6, "height-correlated", "vndf", 1.5)
     assert len(list((tmp_path / "coat").iterdir())) == 2 and not np.array_equal(other, ref)
+
+
+def test_a_toy_kind_added_through_the_registry_renders(monkeypatch):
+    """A material kind is one module plus one line in wpt.names.MATERIAL_KINDS: a Lambert kind
+    defined in tests/toy_kind.py renders a white-furnace sphere (environment radiance 1, the
+    sphere convex, so every bounce leaves it) at its albedo. 32 x 32 px at 32 spp: the mean over
+    the sphere's inner pixels has a standard error ~1e-3, so 0.02 is a 20-sigma tolerance that a
+    wrong weight (e.g. a missing cos or pdf) still fails by > 0.1."""
+    import trimesh
+
+    import wpt.names
+    from wpt.core.bsdf import kind_id
+    from wpt.render import render
+    from wpt.scene.spec import Camera, Material, MeshObject, SceneSpec
+
+    monkeypatch.setitem(wpt.names.MATERIAL_KINDS, "toy", "toy_kind")
+    assert kind_id("toy") == len(wpt.names.MATERIAL_KINDS) - 1
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=1.0)
+    v = np.asarray(ball.vertices)
+    scene = SceneSpec(name="toy", camera=Camera((0, 0, 4), (0, 0, 0), (0, 1, 0), 30.0, 32, 32),
+                      materials=(Material(kind="toy", base=(0.3, 0.5, 0.7)),),
+                      objects=(MeshObject(v, np.asarray(ball.faces), v / np.linalg.norm(v, axis=1, keepdims=True), 0),),
+                      env_radiance=(1.0, 1.0, 1.0), spp=32, seed=1)
+    img = render(scene, threads=1).image
+    inner = img[10:22, 10:22].reshape(-1, 3).mean(axis=0)
+    assert np.allclose(inner, (0.3, 0.5, 0.7), atol=0.02), inner
+    assert np.allclose(img[0, 0], 1.0)  # the sky

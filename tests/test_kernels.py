@@ -19,8 +19,8 @@ MARKERS = {
     "gaussian": "tab[row, tables.TAB_K]",  # Gaussian normalization
     "trowbridge_reitz": "e = (a * a - one) * c2 + one",  # the ellipsoid form
     "ggx": "e = a * a + tan2",  # Walter's tan form
-    "area": "light_cdf[mid]",  # area-light sampling
-    "plastic": "plastic_spec_prob(wo, mats, m, tab)",
+    "area": "lights.cdf[mid]",  # area-light sampling
+    "plastic": "coat_probability(wo, par, m, tab)",
 }
 
 
@@ -52,6 +52,15 @@ def test_beckmann_ladder_has_beckmann_not_ggx():
     assert MARKERS["beckmann"] in src
     for name in ("ggx", "phong", "gaussian", "trowbridge_reitz"):
         assert MARKERS[name] not in src
+
+
+def test_generated_source_without_warps_private_builder_reads_the_kernel_cache(ggx_ladder):
+    """generated_source's fallback (Warp without its private ModuleBuilder) finds the same
+    specialized code in the C++ file of Warp's kernel cache."""
+    from wpt.render.kernel import _cached_source
+
+    src = _cached_source(get_kernel(scene_config(ggx_ladder)).module)
+    assert MARKERS["ggx"] in src and MARKERS["beckmann"] not in src
 
 
 def test_configs_get_distinct_kernels():

@@ -39,28 +39,24 @@ def source_digest() -> bytes:
     return _digest
 
 
-def _source_tag() -> int:
-    """A hash of the package's Python sources, as an int that kernels reference.
-
-    Warp's module hash does not follow functions picked with ``wp.static(list[i].attr)`` (our
-    NDF dispatch), so an edited NDF would otherwise load a stale cached binary. Every kernel of
-    wpt references this constant, which folds the sources into the hash.
-    """
-    return int.from_bytes(source_digest()[:4], "little") & 0x7FFFFFFF
-
-
-SOURCE_TAG = wp.constant(_source_tag())
-
-
 def config_tag(*parts) -> int:
-    """An int from a configuration (names, flags) for generated kernels to reference.
+    """The one workaround for Warp's kernel-cache hash: an int that a generated kernel compares
+    against (in a branch that is never taken), so that Warp hashes it by value.
 
-    Warp hashes the *source* of functions picked with ``wp.static(...)``-indexed lists, not which
-    function was picked, so two kernels generated for different NDFs would share a cache entry.
-    A captured int constant is hashed by value, which keeps them apart.
+    Warp's module hash covers the *source text* of the functions a kernel calls, but not which
+    function a ``wp.static(...)`` expression picks from a Python list (our NDF and material-kind
+    dispatch) nor the code of the functions so picked. Without this, an edited NDF module would
+    load a stale cached binary, and two kernels generated for different NDFs or kinds would share
+    one cache entry. The tag folds in the package's sources (:func:`source_digest`) and the
+    configuration ``parts`` (names, flags, the source of modules outside the package).
     """
-    h = hashlib.sha1(repr(parts).encode())
+    h = hashlib.sha1(source_digest())
+    h.update(repr(parts).encode())
     return int.from_bytes(h.digest()[:4], "little") & 0x3FFFFFFF
+
+
+#: :func:`config_tag` of the package's sources alone, for the module-level kernels.
+SOURCE_TAG = wp.constant(config_tag("sources"))
 
 
 def module_source(obj) -> str:

@@ -517,7 +517,7 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
         film.accum2[pix] = film.accum2[pix] + sum_l2
         film.bad[pix] = film.bad[pix] + n_bad
         film.rays[pix] = film.rays[pix] + n_rays
-        if pas.s_begin == -1 - _warp.SOURCE_TAG or pas.s_begin == -1 - tag:
+        if pas.s_begin == -1 - tag:
             film.bad[pix] = 0  # never reached: folds the sources and the configuration into the module hash
 
     # the kernel's own flag leaves the module's functions with adjoints; drop them (compile time)
@@ -526,9 +526,27 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
 
 
 def generated_source(kernel) -> str:
-    """The C++ Warp generates for a kernel's module on the CPU (to check what was compiled in)."""
-    from warp._src.context import ModuleBuilder
+    """The C++ Warp generates for a kernel's module on the CPU (to check what was compiled in).
 
+    Warp has no public call for this: its private ``ModuleBuilder`` is used where it exists; where
+    it does not (another Warp version), the module is loaded and the C++ file Warp keeps beside
+    the binary in its kernel cache is read."""
     _warp.init()
     module = kernel.module
+    try:
+        from warp._src.context import ModuleBuilder
+    except ImportError:
+        return _cached_source(module)
     return ModuleBuilder(module, module.options).codegen("cpu")
+
+
+def _cached_source(module) -> str:
+    """The generated C++ of a module from Warp's kernel cache (after loading it on the CPU)."""
+    import pathlib
+
+    wp.load_module(module, device="cpu")
+    files = sorted(pathlib.Path(wp.config.kernel_cache_dir).glob(f"wp_{module.name}_*/*.cpp"),
+                   key=lambda p: p.stat().st_mtime)
+    if not files:
+        raise RuntimeError(f"no generated source of module {module.name!r} in Warp's kernel cache")
+    return files[-1].read_text()

@@ -145,7 +145,7 @@ def _coat_eval_kernel():
     def coat_eval(wo: wp.array(dtype=wp.vec3d), wi: wp.array(dtype=wp.vec3d), ids: wp.array(dtype=MaterialIds),
                   par: wp.array2d(dtype=wp.float64), tab: wp.array2d(dtype=wp.float64), out: wp.array(dtype=wp.vec3d)):
         i = wp.tid()
-        if i == -1 - _warp.SOURCE_TAG:  # never true: folds the sources into the module hash (wpt._warp)
+        if i == -1 - _warp.SOURCE_TAG:  # never true: folds the sources into the module hash (wpt._warp.config_tag)
             return
         lo = lobe.lambda_o(wo[i], ids, par, 0, tab)
         f, _p = lobe.eval_pdf(FRESNEL_DIELECTRIC, wo[i], wi[i], lo, ids, par, 0, tab)

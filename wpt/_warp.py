@@ -18,8 +18,8 @@ def init() -> None:
         if _ready:
             return
         wp.config.log_level = wp.LOG_ERROR
-        # A CLI run compiles one or two modules: skipping the per-process precompiled
-        # header saves about a second on a cold kernel cache (see the project's Warp notes).
+        # A CLI run compiles one or two modules, too few to repay building the per-process
+        # precompiled header on a cold kernel cache (see the project's Warp notes).
         wp.config.use_precompiled_headers = os.environ.get("WPT_WARP_PCH", "0") == "1"
         wp.init()
         _ready = True

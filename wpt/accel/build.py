@@ -187,13 +187,13 @@ def collapse(b: Blas, width: int = WIDTH) -> Wide:
 
 
 #: open meshes with more (vertices x faces) are not checked (and so never skipped): their
-#: check compares every vertex with every face plane (about a second at 2e8 here)
+#: check compares every vertex with every face plane, so its cost grows as that product
 CONVEX_CHECK_MAX = 2e8
 
 
 def _used_vertices(n: int, f: np.ndarray) -> np.ndarray:
-    """The sorted indices of the vertices that faces ``f`` use (np.unique's answer; numpy 2's
-    np.unique imports numpy.ma, 0.08 s of a warm start)."""
+    """The sorted indices of the vertices that faces ``f`` use (np.unique's answer, by bincount:
+    numpy 2's np.unique imports numpy.ma, a heavy import that a warm start avoids)."""
     return np.flatnonzero(np.bincount(np.asarray(f, np.int64).ravel(), minlength=n))
 
 
@@ -451,7 +451,7 @@ WALK_DATA_VERSION = 1
 
 def surface_walk_data_cached(v: np.ndarray, f: np.ndarray, tri_order: np.ndarray, center: np.ndarray, convex: int):
     """:func:`surface_walk_data`, memoized in wpt's disk cache by everything it derives from
-    (the ladder's sphere takes 0.09 s to build, a twentieth of a warm start)."""
+    (so that a warm start loads it instead of building it again)."""
     from wpt.io import cache as _cache
     v = np.ascontiguousarray(v, np.float64)
     f = np.ascontiguousarray(f, np.int64)
@@ -669,8 +669,7 @@ BUILDER_VERSION = 4
 
 def build_wide_cached(v: np.ndarray, f: np.ndarray) -> Wide:
     """:func:`build_wide`, memoized in wpt's disk cache (:mod:`wpt.io.cache`) by the bytes of
-    (v, f): building the 20k-triangle ladder sphere takes seconds in numpy, loading it
-    milliseconds."""
+    (v, f): building a large mesh's BVH in numpy costs far more than loading it."""
     from wpt.io import cache as _cache
     v = np.ascontiguousarray(v, np.float64)
     f = np.ascontiguousarray(f, np.int64)

@@ -315,7 +315,7 @@ def pixel_lists_cached(acc, origin, fwd, right, up, tan_half_x: float, width: in
     """:func:`pixel_lists`, memoized in wpt's disk cache (:mod:`wpt.io.cache`) by the camera as
     the kernel gets it (float32), the image size, the scene's triangles and instances and the
     package's sources (:func:`wpt._warp.source_digest`, so an edited build is rebuilt):
-    building the default ladder's lists takes about half a second, loading them milliseconds."""
+    building the lists costs far more than loading them."""
     from wpt import _warp
     from wpt.io import cache as _cache
     cam = np.asarray([*origin, *fwd, *right, *up, tan_half_x], np.float32)

@@ -110,10 +110,9 @@ class Walk:
 class Accel:
     """A :class:`wpt.accel.build.SceneAccel` on a device: the addresses and lengths of its arrays
     (:func:`nodes_of`, :func:`tris_of`, :func:`walks_of`, :func:`cmap_of`, :func:`insts_of`
-    view them), 64 bytes. Warp functions take structs by value, and a struct of five
-    ``wp.array`` fields (288 bytes) was copied with ``rep movsb`` at every non-inlined call, whose
-    first reads then waited on the copy: 1.08-1.2x on every ray batch. The arrays live as long as
-    the struct instance (:meth:`wpt.accel.build.SceneAccel.upload`)."""
+    view them), 64 bytes. Warp functions take structs by value, so every non-inlined call copies
+    the struct: it holds raw addresses instead of ``wp.array`` fields to keep that copy small.
+    The arrays live as long as the struct instance (:meth:`wpt.accel.build.SceneAccel.upload`)."""
 
     nodes: wp.uint64
     tris: wp.uint64

@@ -76,7 +76,7 @@ def expm1_(x: Any):
 def erfinv_(x: wp.float32):
     """erfinv in float32: Giles 2010 ("Approximating the erfinv function", GPU Computing Gems
     Jade), his single-precision polynomials in w = -ln((1 - x)(1 + x)). Warp's CPU erfinv
-    evaluates a float64 rational (Cephes ndtri) that costs about twice as much; the Beckmann
+    evaluates a float64 rational (Cephes ndtri), costlier than float32 polynomials; the Beckmann
     visible-slope inversion calls erfinv several times per sample. Relative error below 3e-7
     (2-4 ulp) on |x| <= 1 - 5 2^-24 (tests/test_ndf.py)."""
     w = -wp.log((1.0 - x) * (1.0 + x))

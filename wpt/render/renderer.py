@@ -32,9 +32,9 @@ from wpt.scene.spec import SceneSpec
 
 ACCELS = ("auto", "wpt", "warp")
 #: Ray casting per device for accel="auto": wpt's two-level BVH (wpt.accel.build / wpt.accel.traverse) or
-#: Warp's wp.Mesh BVH. On the CPU wpt's renders the default ladder about 2x faster (camera-ray
-#: packets, skipping the convex mesh a ray leaves, instancing; benchmarks/bench_ladder.py); on
-#: CUDA Warp's GPU BVH is kept (wpt's traversal is not tuned for GPUs).
+#: Warp's wp.Mesh BVH. The CPU uses wpt's, which traces camera rays in packets, skips the convex
+#: mesh a ray leaves and shares one bottom level among a shape's instances; CUDA uses Warp's GPU
+#: BVH (wpt's traversal is not tuned for GPUs).
 DEFAULT_ACCEL = {"cpu": "wpt", "cuda": "warp"}
 PASS_SPP = 8
 CHUNK_PIXELS = 4096
@@ -118,7 +118,7 @@ class Renderer:
         self.device = check_device(device)
         if accel not in ACCELS:
             raise WptError(f"unknown accel {accel!r} (choose from: {', '.join(ACCELS)})")
-        # "auto": the faster one as measured by benchmarks/bench_raycast.py and bench_ladder.py
+        # "auto": the device's entry of DEFAULT_ACCEL
         self.accel = DEFAULT_ACCEL[self.device] if accel == "auto" else accel
         self.threads = max(1, int(threads or os.cpu_count() or 1))
         self.spp_stride = int(spp_stride or scene.spp)

@@ -8,8 +8,8 @@ Smith Lambda (exact, erf), with a = 1/(alpha tan(theta)) [W07; Heitz 2014]:
 
 (not Walter's rational approximation, which Mitsuba 3 uses: it breaks the weak white furnace
 test by up to 0.3%), evaluated as (exp(-a^2)/(a sqrt(pi)) - erfc(a))/2, with no cancellation in
-1 - erf(a): erfc(a) = exp(-a^2) erfcx(a) in float32 (:func:`erfcx_`, so one exp and no libm erf;
-the speed-up is measured in the README's speed section), erfc in float64.
+1 - erf(a): erfc(a) = exp(-a^2) erfcx(a) in float32 (:func:`erfcx_`, so one exp and no libm erf),
+erfc in float64.
 
 Samplers:
 - ``dcos``: cos(theta_h) = 1/sqrt(1 - alpha^2 ln(1 - u1)) (Mitsuba 3 form, no tan formed),
@@ -20,13 +20,13 @@ Samplers:
   (at most 8, stopping once the next step is predicted below a quarter ulp (F'' step^2 / 2F'),
   x is a fixed point or the steps cycle between two values, with bisection when a step leaves
   the bracket, or the clamp +-XLIM when it leaves through it, instead of Mitsuba's 3 unguarded
-  steps on b = erf(x); 1.87 steps on average),
+  steps on b = erf(x)),
   draw y = erfinv(2 u2 - 1), rotate, unstretch. Deviations, for speed and precision: the steps
   are taken on x, not on b, so that a step needs no erfinv; the initial guess is the float64
   inverse on a 32 x 64 grid in tan(theta/2) and logit(u1) (:func:`visible_slope_table`, in the
   material's table row), interpolated bilinearly, about 7e-4 from the root, instead of
   Mitsuba 3's erf(cot) - (1 + erf(cot)) erf(sqrt(-ln u1)), which costs a log, a sqrt, two erf
-  and an erfinv and left about 3 steps; 1 + erf(x) is evaluated as
+  and an erfinv and starts farther from the root; 1 + erf(x) is evaluated as
   exp(-x^2) erfcx(-x) (no cancellation in the lower tail), with a fitted float32 erfcx
   (:func:`erfcx_`, relative error < 5e-7; float64 uses erfc); float32 erfinv is Giles 2010
   (``wpt.core.shading.erfinv_``). Normal incidence (sin(theta) < 1e-5) uses the exact 2D Gaussian
@@ -262,7 +262,7 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any, tab: wp.array2d
     lo = -xlim
     hi = wp.min(cot_t, xlim)  # guard: beckmann-vndf-lim-x
     # initial guess: the float64 inverse tabulated by visible_slope_table, bilinear in
-    # s = tan(theta/2) and in the logit of e1 (about 7e-4 from the root: two steps on average)
+    # s = tan(theta/2) and in the logit of e1 (about 7e-4 from the root, so few steps remain)
     fi = wp.clamp(sin_t / (one + cos_t), zero, one) * type(u1)(wp.static(tables.N_BV_S - 1))
     i0 = wp.min(int(fi), wp.static(tables.N_BV_S - 2))
     wa = fi - type(u1)(i0)

@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import stats
 
+from wpt.core.quadrature import gauss_legendre
+
 __all__ = ["Chi2Result", "chi2_test", "frame_from_pole", "mirror"]
 
 
@@ -118,7 +120,8 @@ class _PolarWarp:
 
 
 def _gauss_legendre01(n: int) -> tuple[np.ndarray, np.ndarray]:
-    x, w = np.polynomial.legendre.leggauss(n)
+    """n-point Gauss-Legendre nodes and weights on [0, 1]."""
+    x, w = gauss_legendre(n)
     return 0.5 * (x + 1.0), 0.5 * w
 
 
@@ -307,23 +310,85 @@ def chi2_test(
         p-value, threshold, pdf integral, failed-sample counts and the worst cells (their θ, φ
         range about the pole, observed and expected counts), so a failure can be read directly.
     """
+    n_theta, n_phi, ires = _checked_resolution(bins, ires, refine)
+    n_samples = int(n_samples)
+    threshold = 1.0 - (1.0 - significance) ** (1.0 / max(1, int(n_tests)))
+    frame = frame_from_pole(pole)
+    warp = _PolarWarp(theta_scale, theta_max)
+    head = f"{label}: " if label else ""
+    problems: list[str] = []
+
+    def cell_name(c) -> str:
+        return "failed-sample cell" if c == n_theta * n_phi else _describe(c, n_theta, n_phi, warp)
+
+    rng = np.random.default_rng(seed)
+    w = np.asarray(sample_fn(n_samples, rng), dtype=np.float64).reshape(n_samples, 3)
+    observed, n_failed, n_outside = _histogram(w, frame, warp, n_theta, n_phi, unit_tolerance, problems)
+
+    mass = _expected_masses(pdf_fn, frame, warp, n_theta, n_phi, ires, refine, problems)
+    integral = float(mass.sum())
+    # A sanity check only (Mitsuba allows 1.1): the quadrature of a smooth or horizon-cut pdf is
+    # good to ~1e-9, of a tabulated staircase pdf to ~1e-4. A smaller excess is left to the
+    # statistic, which sees expected counts that are too high.
+    if integral > 1.0 + 1e-3:
+        problems.append(f"pdf integrates to {integral:.6f} > 1")
+    expected = n_samples * mass
+    failed_expected = n_samples * max(0.0, 1.0 - integral)
+
+    # the cells, the failed-sample cell last; those with (numerically) zero expected count only
+    # enter the zero-cell check, the others are pooled into the statistic
+    obs_all = np.concatenate([observed, [n_failed]])
+    exp_all = np.concatenate([expected, [failed_expected]])
+    zero = exp_all <= 1e-9 * n_samples
+    _check_zero_cells(obs_all, zero, n_outside, zero_tolerance, n_samples, warp.theta_max, cell_name, problems)
+    groups, n_small = _pool_cells(exp_all, zero, min_expected)
+    g_obs, g_exp, contrib = _group_counts(groups, obs_all, exp_all)
+    stat = float(contrib.sum())
+    dof = len(groups) - 1
+    if dof < 1:
+        problems.append(f"dof = {dof} < 1: too few cells with expected count >= {min_expected}")
+        p_value = float("nan")
+    else:
+        p_value = float(stats.chi2.sf(stat, dof))
+    if not np.isfinite(p_value):
+        problems.append("p-value is not finite")
+    passed = not problems and p_value >= threshold
+
+    lines = [
+        f"{head}chi2 {'passed' if passed else 'FAILED'}: stat={stat:.2f}, dof={dof}, p={p_value:.4g} "
+        f"(threshold {threshold:.3g} = Sidak({significance:g}, {n_tests})), N={n_samples}, "
+        f"pdf integral={integral:.6f}, failed samples observed={n_failed} expected={failed_expected:.1f}, "
+        f"{n_small} cells with expected < {min_expected:g} pooled",
+    ]
+    lines += [f"  problem: {s}" for s in problems]
+    lines += _worst_groups(groups, g_obs, g_exp, contrib, cell_name)
+    return Chi2Result(
+        p_value=p_value, stat=stat, dof=dof, passed=passed, message="\n".join(lines),
+        threshold=threshold, pdf_integral=integral, n_samples=n_samples,
+        failed_observed=n_failed, failed_expected=failed_expected,
+        observed=observed.reshape(n_theta, n_phi), expected=expected.reshape(n_theta, n_phi),
+    )
+
+
+def _checked_resolution(bins, ires, refine: int) -> tuple[int, int, tuple[int, int]]:
+    """(n_theta, n_phi, (ires_t, ires_p)) from chi2_test's ``bins`` and ``ires`` (an int means
+    the same on both axes); raises ValueError on non-positive values or ``refine < 1``."""
     n_theta, n_phi = (int(b) for b in bins)
     if n_theta < 1 or n_phi < 1:
         raise ValueError(f"bins must be positive, got {bins!r}")
     ires = (int(ires), int(ires)) if np.ndim(ires) == 0 else tuple(int(i) for i in ires)
     if len(ires) != 2 or min(ires) < 1 or refine < 1:
         raise ValueError(f"ires must be a positive int or pair and refine >= 1, got {ires!r}, {refine!r}")
-    n_samples = int(n_samples)
-    threshold = 1.0 - (1.0 - significance) ** (1.0 / max(1, int(n_tests)))
-    frame = frame_from_pole(pole)
-    t1, t2, p = frame
-    warp = _PolarWarp(theta_scale, theta_max)
-    head = f"{label}: " if label else ""
-    problems: list[str] = []
+    return n_theta, n_phi, ires
 
-    # --- samples -> histogram ---------------------------------------------------------
-    rng = np.random.default_rng(seed)
-    w = np.asarray(sample_fn(n_samples, rng), dtype=np.float64).reshape(n_samples, 3)
+
+def _histogram(w, frame, warp, n_theta, n_phi, unit_tolerance, problems):
+    """Histogram of the samples ``w`` (N, 3) over the (t, φ) cells, row-major (n_theta·n_phi,).
+
+    Returns (counts, number of failed samples (zero vectors), number of accepted samples beyond
+    ``warp.theta_max``, which no cell holds). Non-finite and non-unit samples are counted in
+    no cell and reported in ``problems``."""
+    t1, t2, p = frame
     finite = np.all(np.isfinite(w), axis=1)
     failed = finite & np.all(w == 0.0, axis=1)
     length = np.linalg.norm(np.where(finite[:, None], w, 0.0), axis=1)
@@ -343,25 +408,21 @@ def chi2_test(
     it = np.clip((t * n_theta).astype(np.int64), 0, n_theta - 1)
     ip = np.clip(((phi + np.pi) / (2.0 * np.pi) * n_phi).astype(np.int64), 0, n_phi - 1)
     observed = np.bincount(it * n_phi + ip, minlength=n_theta * n_phi).astype(np.float64)
-    n_failed = int(np.count_nonzero(failed))
+    return observed, int(np.count_nonzero(failed)), n_outside
 
-    # --- pdf -> expected counts ---------------------------------------------------------
+
+def _expected_masses(pdf_fn, frame, warp, n_theta, n_phi, ires, refine, problems):
+    """The pdf's integral over every (t, φ) cell, row-major (n_theta·n_phi,): ``ires`` nodes per
+    cell, the cells at a support boundary integrated again along ``refine`` times as many
+    lines (see :func:`chi2_test`). Negative and non-finite pdf values (the latter counted as 0)
+    are reported in ``problems``."""
     ct, cp = np.divmod(np.arange(n_theta * n_phi), n_phi)
     mass, vals, n_nonfinite = _cell_masses(pdf_fn, frame, warp, n_theta, n_phi, ct, cp, ires)
     if np.any(vals < 0):
         problems.append(f"pdf is negative at {np.count_nonzero(vals < 0)} quadrature points "
                         f"(min {vals.min():.3g})")
     if refine > 1:
-        # support boundaries: cells whose nodes see both zero and non-zero pdf, and cells whose
-        # neighbours (in t or φ) are in a different state, since a boundary sliver thinner than the
-        # node spacing at a cell's edge leaves every node of that cell on one side
-        flat = vals.reshape(vals.shape[0], -1)
-        state = ((flat.max(axis=1) > 0).astype(np.int8) + (flat.min(axis=1) > 0)).reshape(n_theta, n_phi)
-        differs = np.zeros_like(state, dtype=bool)
-        differs[1:] |= state[1:] != state[:-1]
-        differs[:-1] |= state[:-1] != state[1:]
-        differs |= (state != np.roll(state, 1, axis=1)) | (state != np.roll(state, -1, axis=1))
-        edge = np.flatnonzero((state == 1).ravel() | differs.ravel())
+        edge = _boundary_cells(vals, n_theta, n_phi)
         if edge.size:
             m2, nb2, nn2 = _boundary_masses(pdf_fn, frame, warp, n_theta, n_phi, ct[edge], cp[edge],
                                             n_scan=ires[0] * refine, n_lines=ires[1] * refine, n_seg=2 * ires[0])
@@ -371,28 +432,44 @@ def chi2_test(
                 problems.append(f"pdf is negative at {nn2} refined quadrature points")
     if n_nonfinite:
         problems.append(f"pdf is non-finite at {n_nonfinite} quadrature points")
-    integral = float(mass.sum())
-    # A sanity check only (Mitsuba allows 1.1): the quadrature of a smooth or horizon-cut pdf is
-    # good to ~1e-9, of a tabulated staircase pdf to ~1e-4. A smaller excess is left to the
-    # statistic, which sees expected counts that are too high.
-    if integral > 1.0 + 1e-3:
-        problems.append(f"pdf integrates to {integral:.6f} > 1")
-    expected = n_samples * mass
-    failed_expected = n_samples * max(0.0, 1.0 - integral)
+    return mass
 
-    # --- zero cells, pooling, statistic -----------------------------------------------------
-    obs_all = np.concatenate([observed, [n_failed]])
-    exp_all = np.concatenate([expected, [failed_expected]])
-    zero = exp_all <= 1e-9 * n_samples
+
+def _boundary_cells(vals, n_theta, n_phi) -> np.ndarray:
+    """Indices of the cells to integrate again, from the pdf values ``vals`` (cells, ...) at
+    their quadrature nodes: cells whose nodes see both zero and non-zero pdf, and cells whose
+    neighbours (in t or φ) are in a different state, since a boundary sliver thinner than the
+    node spacing at a cell's edge leaves every node of that cell on one side."""
+    flat = vals.reshape(vals.shape[0], -1)
+    state = ((flat.max(axis=1) > 0).astype(np.int8) + (flat.min(axis=1) > 0)).reshape(n_theta, n_phi)
+    differs = np.zeros_like(state, dtype=bool)
+    differs[1:] |= state[1:] != state[:-1]
+    differs[:-1] |= state[:-1] != state[1:]
+    differs |= (state != np.roll(state, 1, axis=1)) | (state != np.roll(state, -1, axis=1))
+    return np.flatnonzero((state == 1).ravel() | differs.ravel())
+
+
+def _check_zero_cells(obs_all, zero, n_outside, zero_tolerance, n_samples, theta_max, cell_name, problems):
+    """Reports in ``problems`` when more than ``zero_tolerance·N`` samples lie in ``zero`` cells
+    (expected count zero) or beyond ``theta_max`` (``n_outside``), naming up to three such
+    cells (``cell_name(c)``)."""
     in_zero = int(obs_all[zero].sum()) + n_outside
     if in_zero > zero_tolerance * n_samples:
         where = []
         for c in np.flatnonzero(zero & (obs_all > 0))[:3]:
-            where.append("failed-sample cell" if c == n_theta * n_phi else _describe(c, n_theta, n_phi, warp))
+            where.append(cell_name(c))
         if n_outside:
-            where.append(f"{n_outside} beyond theta_max={np.degrees(warp.theta_max):.1f} deg")
+            where.append(f"{n_outside} beyond theta_max={np.degrees(theta_max):.1f} deg")
         problems.append(f"{in_zero} samples (> {zero_tolerance:g}·N) in cells with zero expected "
                         f"count: {'; '.join(where)}")
+
+
+def _pool_cells(exp_all, zero, min_expected) -> tuple[list[list[int]], int]:
+    """Groups of the cells that are not ``zero``, for the statistic: in order of expected count,
+    cells are pooled until the pool's expected count reaches ``min_expected`` (so a cell that
+    reaches it alone is a group of its own, unless it closes an open pool), and a remainder
+    that never reaches it joins the last group. Returns the groups (lists of cell indices) and
+    the number of cells with expected count < min_expected."""
     keep = np.flatnonzero(~zero)
     order = keep[np.argsort(exp_all[keep], kind="stable")]
     groups: list[list[int]] = []
@@ -415,43 +492,29 @@ def chi2_test(
             groups[-1].extend(pool)
         else:
             groups.append(pool)
+    return groups, n_small
+
+
+def _group_counts(groups, obs_all, exp_all):
+    """Observed and expected count of every group, and its term (o − e)²/e of the statistic."""
     members = np.concatenate([np.asarray(g, dtype=np.int64) for g in groups])
     gid = np.repeat(np.arange(len(groups)), [len(g) for g in groups])
     g_obs = np.bincount(gid, weights=obs_all[members], minlength=len(groups))
     g_exp = np.bincount(gid, weights=exp_all[members], minlength=len(groups))
     contrib = (g_obs - g_exp) ** 2 / np.maximum(g_exp, 1e-300)
-    stat = float(contrib.sum())
-    dof = len(groups) - 1
-    if dof < 1:
-        problems.append(f"dof = {dof} < 1: too few cells with expected count >= {min_expected}")
-        p_value = float("nan")
-    else:
-        p_value = float(stats.chi2.sf(stat, dof))
-    if not np.isfinite(p_value):
-        problems.append("p-value is not finite")
-    passed = not problems and p_value >= threshold
+    return g_obs, g_exp, contrib
 
-    # --- message -----------------------------------------------------------------------
-    lines = [
-        f"{head}chi2 {'passed' if passed else 'FAILED'}: stat={stat:.2f}, dof={dof}, p={p_value:.4g} "
-        f"(threshold {threshold:.3g} = Sidak({significance:g}, {n_tests})), N={n_samples}, "
-        f"pdf integral={integral:.6f}, failed samples observed={n_failed} expected={failed_expected:.1f}, "
-        f"{n_small} cells with expected < {min_expected:g} pooled",
-    ]
-    lines += [f"  problem: {s}" for s in problems]
+
+def _worst_groups(groups, g_obs, g_exp, contrib, cell_name) -> list[str]:
+    """Message lines for the five groups with the largest terms of the statistic."""
+    lines = []
     worst = np.argsort(contrib)[::-1][:5]
     for gi in worst:
         g = groups[gi]
-        what = (f"{len(g)} pooled cells" if len(g) > 1
-                else ("failed-sample cell" if g[0] == n_theta * n_phi else _describe(g[0], n_theta, n_phi, warp)))
+        what = f"{len(g)} pooled cells" if len(g) > 1 else cell_name(g[0])
         lines.append(f"  worst: {what}: observed {g_obs[gi]:.0f}, expected {g_exp[gi]:.1f}, "
                      f"(o-e)^2/e = {contrib[gi]:.1f}")
-    return Chi2Result(
-        p_value=p_value, stat=stat, dof=dof, passed=passed, message="\n".join(lines),
-        threshold=threshold, pdf_integral=integral, n_samples=n_samples,
-        failed_observed=n_failed, failed_expected=failed_expected,
-        observed=observed.reshape(n_theta, n_phi), expected=expected.reshape(n_theta, n_phi),
-    )
+    return lines
 
 
 def _describe(c: int, n_theta: int, n_phi: int, warp: _PolarWarp) -> str:

@@ -3,7 +3,7 @@ reduced stability sweep (``wpt.analysis.stability.REDUCED``) has no NaN/Inf, han
 cos(theta) = 0 exactly and keeps float32 within its documented bounds of float64, and small renders
 (ladder, grazing view, delta rung against alpha = 1e-3) are finite and continuous.
 
-Guards: every clamp, epsilon and degenerate-case branch in ``wpt/core/shading.py``, ``wpt/core/bsdf/__init__.py`` and
+Guards: every clamp, epsilon and degenerate-case branch in ``wpt/core/shading.py``, ``wpt/core/bsdf/`` and
 ``wpt/core/ndf/*.py`` carries a trailing ``# guard: <id>`` comment. :data:`GUARD_CASES` maps every id
 to inputs that reach that guard and the value expected there; :func:`test_every_guard_has_a_case`
 greps the sources, so a new guard must come with its case.
@@ -34,7 +34,8 @@ from wpt.core.ndf.beckmann import XLIM
 from wpt.core.shading import LAMBDA_MAX, ONE_MINUS_EPS
 
 ROOT = Path(__file__).resolve().parents[1]
-CORE = [ROOT / "wpt" / "shading.py", ROOT / "wpt" / "bsdf.py", *sorted((ROOT / "wpt" / "ndf").glob("*.py"))]
+CORE = [ROOT / "wpt" / "core" / "shading.py", *sorted((ROOT / "wpt" / "core" / "bsdf").glob("*.py")),
+        *sorted((ROOT / "wpt" / "core" / "ndf").glob("*.py"))]
 GUARD_RE = re.compile(r"#\s*guard:\s*([A-Za-z0-9_.-]+)")
 
 F32 = np.float32
@@ -181,7 +182,7 @@ def valid_sample(s):
 
 
 def _gaussian_table(alpha):
-    row = tables.ndf_row("gaussian", float(alpha)).astype(np.float32)
+    row = wpt.core.ndf.table_row("gaussian", float(alpha)).astype(np.float32)
     cdf = row[tables.TAB_CDF: tables.TAB_CDF + tables.N_CDF].astype(np.float64)
     v = row[tables.TAB_V: tables.TAB_V + tables.N_CDF].astype(np.float64)
     return row, cdf, v
@@ -236,7 +237,7 @@ def _vndf_pdf_zero_rows():
 
 def _plastic_base_only(wo, wi, coat_ior=1.5, base=0.8):
     """numpy: the base lobe of a smooth (delta-coat) plastic, E_s = smooth dielectric Fresnel."""
-    row = wpt.core.bsdf.plastic_row(np.zeros(tables.TAB_WIDTH), "ggx", 0.0, "height-correlated", "vndf", coat_ior)
+    row = wpt.core.bsdf.plastic.es_columns(np.zeros(tables.TAB_WIDTH), wpt.core.bsdf.plastic.smooth_coat_albedo(coat_ior))
     es = row[tables.TAB_ES: tables.TAB_ES + tables.N_ES]
     mu = tables.es_grid()
     eo, ei = np.interp(min(wo[2], 1.0), mu, es), np.interp(wi[2], mu, es)
@@ -534,8 +535,7 @@ GUARD_CASES: dict[str, list[Case]] = {
                                  failed(bsdf_sample(brdf("conductor", alpha=1.0, sampler="vndf"), tuple(wo), tuple(u)))
                                  for wo, u in zip(r[0][:8], r[1][:8])))],
     "coat-albedo-mu0": [Case("E_s at the first node uses mu = 1e-4 (eval is 0 at mu = 0): E_s[0] > 0",
-                             lambda: wpt.core.bsdf.plastic_row(np.zeros(tables.TAB_WIDTH), "ggx", 0.1, "height-correlated",
-                                                          "vndf", 1.5)[tables.TAB_ES],
+                             lambda: wpt.core.bsdf.plastic.coat_albedo("ggx", 0.1, "height-correlated", "vndf", 1.5)[0],
                              lambda v: 0.0 < v <= 1.0)],
     "coat-albedo-clip": [Case("coat IOR 1e6 (F ~ 1): E_s stays in [0, 1]",
                               lambda: wpt.core.bsdf.plastic._coat_albedo("ggx", 0.25, "height-correlated", "vndf", 1e6),

@@ -11,6 +11,7 @@ import os
 import sys
 from pathlib import Path
 
+from wpt import names
 from wpt.errors import WptError
 
 NAME = "converge"

@@ -105,17 +105,13 @@ def half_vectors(theta_deg: np.ndarray) -> np.ndarray:
     return np.stack([np.sin(t), np.zeros_like(t), np.cos(t)], axis=1)
 
 
-def phong_exponent(alpha: float) -> float:
-    """Walter 2007's Blinn-Phong exponent n = 2/alpha^2 - 2 (the renderer's mapping)."""
-    return 2.0 / (alpha * alpha) - 2.0
-
-
 def ndf_curves(ndfs: Sequence[str], roughness: float, samples: int = 721, unnormalized: bool = False,
                precision: str = "float32") -> dict[str, np.ndarray]:
     """Columns ``theta_deg`` (``samples`` values evenly spaced over [-90, 90]), one per NDF with
     the renderer's D at alpha = roughness**2 (``wpt.ndf.get(name).d``), and with ``unnormalized``
     ``<name>_unnormalized`` for the NDFs of :data:`UNNORMALIZED` among ``ndfs``."""
     import wpt.ndf
+    from wpt.core.ndf import phong
 
     alpha = float(roughness) ** 2
     theta = np.linspace(-90.0, 90.0, int(samples))
@@ -131,7 +127,7 @@ def ndf_curves(ndfs: Sequence[str], roughness: float, samples: int = 721, unnorm
         cos_t = np.maximum(np.cos(t), 0.0)
         if "phong" in ndfs:
             # Raw Phong lobe cos^n theta_h with the renderer's exponent n = 2/alpha^2 - 2 (peak 1).
-            cols["phong_unnormalized"] = np.power(cos_t, phong_exponent(alpha))
+            cols["phong_unnormalized"] = np.power(cos_t, phong.exponent(alpha))
         if "gaussian" in ndfs:
             # Torrance-Sparrow exp(-(theta_h/m)^2) with m = alpha (peak 1).
             cols["gaussian_unnormalized"] = np.exp(-((t / alpha) ** 2))
@@ -154,6 +150,8 @@ def plot_curves(path: str | os.PathLike, cols: Mapping[str, np.ndarray], ndfs: S
     mpl = matplotlib_figure()
     if mpl is None:
         return False
+    from wpt.core.ndf import phong
+
     Figure, Canvas = mpl
     alpha = roughness * roughness
     theta = cols["theta_deg"]
@@ -184,7 +182,7 @@ def plot_curves(path: str | os.PathLike, cols: Mapping[str, np.ndarray], ndfs: S
         key = f"{name}_unnormalized"
         if key in cols:
             if name == "phong":
-                label = f"{key}: cosⁿ θ, n = {phong_exponent(alpha):.4g}"
+                label = f"{key}: cosⁿ θ, n = {phong.exponent(alpha):.4g}"
             else:
                 label = f"{key}: exp(-(θ/m)²), m = {alpha:.4g}"
             ax.plot(theta, y(key), linestyle=":", color=colours[name], linewidth=2.4, label=label + " (peak 1)")
@@ -297,9 +295,10 @@ def bin_average_d(ndf: str, alpha: float, edges_deg: np.ndarray, nodes: int = 8)
     """(1/d omega) int_bin D d omega of a registered NDF (the renderer's Warp D in float64), by
     ``nodes``-point Gauss-Legendre in theta per bin: what :func:`measure_ndf` estimates."""
     import wpt.ndf
+    from wpt.core.quadrature import gauss_legendre
 
     e = np.radians(np.asarray(edges_deg, dtype=np.float64))
-    x, w = np.polynomial.legendre.leggauss(nodes)
+    x, w = gauss_legendre(nodes)
     lo, hi = e[:-1, None], e[1:, None]
     t = 0.5 * (hi - lo) * x[None, :] + 0.5 * (hi + lo)
     wt = 0.5 * (hi - lo) * w[None, :]

@@ -657,28 +657,13 @@ def bsdf_cells(kind, name, sampler, masking, alpha, inp: Inputs, rng, cond_tol=C
 # ---------------------------------------------------------------------------------------------
 # Quadrature: normalization of D and albedo of the F = 1 conductor
 
-_GL = {n: np.polynomial.legendre.leggauss(n) for n in (12, 16, 24, 32, 48)}
-
-
-def _composite(a, b, scale, pieces=26, order=32):
-    """Gauss-Legendre nodes/weights on [a, b], pieces growing geometrically from a (first width
-    scale/8), so a lobe of width ``scale`` at ``a`` is resolved."""
-    x0, w0 = _GL[order]
-    k = np.arange(pieces + 1)
-    edges = np.minimum(a + scale / 8.0 * (2.0**k - 1.0), b)
-    edges[-1] = b
-    lo, hi = edges[:-1], edges[1:]
-    keep = hi > lo
-    lo, hi = lo[keep], hi[keep]
-    half, mid = 0.5 * (hi - lo), 0.5 * (hi + lo)
-    return (mid[:, None] + half[:, None] * x0).ravel(), (half[:, None] * w0).ravel()
-
 
 def normalization(ndfs, alphas) -> list[dict]:
     """int D cos dw - 1 per NDF and alpha: 2 pi int D(theta) cos sin dtheta (isotropic; D at
     azimuth 0 and 2) by composite Gauss-Legendre in theta, of the float64 and the float32 D.
     ``quad_err`` compares two rules (32 and 48 nodes per piece)."""
     import wpt.ndf
+    from wpt.core.quadrature import composite_gl
 
     out = []
     for name in ndfs:
@@ -688,7 +673,7 @@ def normalization(ndfs, alphas) -> list[dict]:
             scale = max(a, 1e-4)
             res = {}
             for order in (32, 48):
-                th, w = _composite(0.0, math.pi / 2, scale, order=order)
+                th, w = composite_gl(0.0, math.pi / 2, scale, pieces=26, order=order)
                 wm = np.stack([np.sin(th), np.zeros_like(th), np.cos(th)], -1)
                 wm2 = np.stack([np.sin(th) * math.cos(2.0), np.sin(th) * math.sin(2.0), np.cos(th)], -1)
                 wt = 2 * math.pi * w * np.cos(th) * np.sin(th)
@@ -704,45 +689,19 @@ def normalization(ndfs, alphas) -> list[dict]:
     return out
 
 
-def _graded(a, b, first, order, pieces=26):
-    """Gauss-Legendre on [a, b] (a > b allowed: graded from a towards b), piece widths doubling
-    from ``first`` at ``a``: resolves a lobe or an endpoint singularity at ``a``."""
-    if a == b:
-        return np.zeros(0), np.zeros(0)
-    sgn = 1.0 if b > a else -1.0
-    x, w = _composite(0.0, abs(b - a), first * 8.0, pieces=pieces, order=order)
-    return a + sgn * x, w
+def _albedo_nodes(mu, alpha, masking, order=32, nphi=24):
+    """wo at azimuth 0 and, on the microfacet normals wm of
+    :func:`wpt.core.quadrature.reflect_h_grid` (``order`` nodes per theta panel, ``nphi`` per
+    azimuth cell), wi = reflect(wo, wm) and weights w with E(mu) = sum w eval(wo, wi): w includes
+    the Jacobian 4 (wo.wm)."""
+    from wpt.core.quadrature import reflect_h_grid
 
-
-def _albedo_nodes(mu, alpha, order=32, nphi=48):
-    """Microfacet normals wm and weights for E(mu) = sum w eval(wo, reflect(wo, wm)), wo at
-    azimuth 0, w including the Jacobian 4 (wo.wm). reflect(wo, wm) is above the horizon iff
-    cos(phi) > c* = -cot(theta_o) cot(2 theta): all phi for theta < pi/4 - theta_o/2, none beyond
-    pi/4 + theta_o/2, |phi| < acos(c*) between. Gauss-Legendre in phi over exactly that support,
-    composite Gauss-Legendre in theta graded towards the lobe (width alpha) and the two breaks."""
     theta_o = math.acos(mu)
-    so = math.sin(theta_o)
-    t1, t2 = math.pi / 4 - theta_o / 2, math.pi / 4 + theta_o / 2
-    a = max(alpha, 1e-4)
-    parts = [_graded(0.0, t1, a / 8, order)]
-    if t2 > t1:
-        mid = 0.5 * (t1 + t2)
-        parts += [_graded(t1, mid, min(a, mid - t1) / 8, order), _graded(t2, mid, (t2 - t1) / 512, order)]
-    th = np.concatenate([p[0] for p in parts])
-    wth = np.concatenate([p[1] for p in parts])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cstar = -mu * np.cos(2 * th) / (np.sin(2 * th) * so) if so > 0 else np.full_like(th, -np.inf)
-    phimax = np.where(th <= t1, math.pi, np.arccos(np.clip(cstar, -1.0, 1.0)))
-    xg, wg = _GL[nphi]
-    phi = 0.5 * phimax[:, None] * (xg[None, :] + 1.0)
-    wphi = phimax[:, None] * wg[None, :]  # 0.5 phimax w, doubled for the mirror half |phi|
-    T = np.broadcast_to(th[:, None], phi.shape)
-    wm = np.stack([np.sin(T) * np.cos(phi), np.sin(T) * np.sin(phi), np.cos(T)], -1).reshape(-1, 3)
-    wo = np.array([so, 0.0, mu])
+    wm, w = reflect_h_grid(theta_o, alpha, nphi, n_theta=order, masking=masking)
+    wo = np.array([math.sin(theta_o), 0.0, mu])
     do = wm @ wo
     wi = 2 * do[:, None] * wm - wo
-    w = (wth[:, None] * np.sin(T) * wphi).reshape(-1) * 4 * np.maximum(do, 0.0)
-    return wo, wi, w
+    return wo, wi, w * 4 * np.maximum(do, 0.0)
 
 
 def albedo(ndfs, maskings, alphas, mus) -> list[dict]:
@@ -768,8 +727,8 @@ def albedo(ndfs, maskings, alphas, mus) -> list[dict]:
                                                NDFS)
                 row = f32(table_row(name, a))
                 vals = {}
-                for order, nphi in ((32, 48), (24, 32)):
-                    nodes = [_albedo_nodes(m, a, order, nphi) for m in mus]
+                for order, nphi in ((32, 24), (24, 16)):
+                    nodes = [_albedo_nodes(m, a, masking, order, nphi) for m in mus]
                     wo = np.concatenate([np.broadcast_to(n[0], n[1].shape) for n in nodes])
                     wi = np.concatenate([n[1] for n in nodes])
                     cuts = np.cumsum([0] + [len(n[2]) for n in nodes])

@@ -3,8 +3,11 @@
 Tables (:mod:`wpt.core.tables`, the NDF modules, the plastic coat) and reports
 (:mod:`wpt.analysis`) integrate over angles whose integrands have a narrow lobe at one end of the
 interval (a microfacet peak of width ~alpha at theta_h = 0). :func:`composite_gl` resolves such a
-lobe with panels that grow geometrically from the lobe's end; :func:`reflect_h_grid` is the
-quadrature over the microfacet normals that reflect a given direction above the horizon.
+lobe with panels that grow geometrically from the lobe's end, :func:`graded_gl` features at both
+ends of an interval; :func:`reflect_h_grid` is the quadrature over the microfacet normals that
+reflect a given direction above the horizon (the directional albedo of the plastic coat, the
+furnace reference of :mod:`wpt.analysis.converge`, the albedo check of
+:mod:`wpt.analysis.stability`).
 """
 
 from __future__ import annotations
@@ -116,7 +119,7 @@ def _reflect_theta_rule(th_o: float, alpha: float, n_theta: int, refine: float, 
     return np.concatenate([x for x, _ in segs]), np.concatenate([w for _, w in segs]), th_k
 
 
-def reflect_h_grid(theta_o: float, alpha: float, n_phi: int = 48, *, n_theta: int = 32,
+def reflect_h_grid(theta_o: float, alpha: float, n_phi: int = 24, *, n_theta: int = 32,
                    masking: str | None = None, refine: float = 1.0):
     """Quadrature over the microfacet normals h whose mirror direction of wo = (sin, 0, cos)(theta_o)
     lies above the horizon, for integrands even in phi_h (an isotropic BSDF: wo is in the xz plane):

@@ -126,6 +126,34 @@ def _metadata_layout(cand_meta, ref_meta, cand_shown, ref_shown):
     return None, None
 
 
+def _check_numbers(args) -> None:
+    """Refuses (WptError) a --max-rel-diff, --heatmap-range or --shrink out of its range."""
+    if args.max_rel_diff is not None and not (math.isfinite(args.max_rel_diff) and args.max_rel_diff >= 0):
+        raise WptError(f"--max-rel-diff must be a finite number >= 0 (got {args.max_rel_diff!r})")
+    if args.heatmap_range is not None and not (math.isfinite(args.heatmap_range) and args.heatmap_range > 0):
+        raise WptError(f"--heatmap-range must be a finite number > 0 (got {args.heatmap_range!r})")
+    if not (math.isfinite(args.shrink) and 0.0 <= args.shrink < 1.0):
+        raise WptError(f"--shrink must be in [0, 1) (got {args.shrink!r})")
+
+
+def _ladder_mismatch_notes(layout, cand_meta, ref_meta) -> list[str]:
+    """Notes for the files whose metadata records another ladder than the --ladder ``layout``
+    (which wins; unreadable ladder metadata is ignored, as --ladder overrides it)."""
+    from wpt.analysis.compare import layout_from_metadata
+
+    notes = []
+    for meta, which in ((cand_meta, "candidate"), (ref_meta, "reference")):
+        try:
+            recorded = layout_from_metadata(meta, which)
+        except WptError:
+            recorded = None
+        if layout is not None and recorded is not None and (
+                (len(recorded.roughness), recorded.rows) != (len(layout.roughness), layout.rows)):
+            notes.append(f"--ladder gives {len(layout.roughness)} rung(s) x rows {','.join(layout.rows)}, "
+                         f"the {which}'s metadata {len(recorded.roughness)} x {','.join(recorded.rows)}")
+    return notes
+
+
 # --------------------------------------------------------------------------------------------
 # Output
 # --------------------------------------------------------------------------------------------
@@ -183,77 +211,11 @@ def _flip_path(heatmap: Path) -> Path:
     return heatmap.with_name(f"{heatmap.stem}_flip{heatmap.suffix}")
 
 
-# --------------------------------------------------------------------------------------------
-# The command
-# --------------------------------------------------------------------------------------------
+def _print_report(args, w, h, layout, source, explicit_given, stats, with_flip, notes) -> None:
+    """Prints the inputs, the layout and where it came from, the table of ``stats`` with its
+    legend, and the ``notes``."""
+    from wpt.analysis.compare import Z_FLAG
 
-
-def run(args) -> int:
-    from wpt.analysis import compare as cmp
-    from wpt.io import images as image_io
-    if args.max_rel_diff is not None and not (math.isfinite(args.max_rel_diff) and args.max_rel_diff >= 0):
-        raise WptError(f"--max-rel-diff must be a finite number >= 0 (got {args.max_rel_diff!r})")
-    if args.heatmap_range is not None and not (math.isfinite(args.heatmap_range) and args.heatmap_range > 0):
-        raise WptError(f"--heatmap-range must be a finite number > 0 (got {args.heatmap_range!r})")
-    if not (math.isfinite(args.shrink) and 0.0 <= args.shrink < 1.0):
-        raise WptError(f"--shrink must be in [0, 1) (got {args.shrink!r})")
-    explicit, explicit_given = _explicit_layout(args)
-    json_path = _check_out_file(args.json, "--json") if args.json is not None else None
-    heat_path = _check_out_file(args.heatmap, "--heatmap", ".png") if args.heatmap is not None else None
-
-    cand, cand_meta = image_io.read_rgb(args.candidate)
-    ref, ref_meta = image_io.read_rgb(args.reference)
-    cmp.check_images(cand, ref, (args.candidate, args.reference))
-    h, w = cand.shape[:2]
-
-    notes: list[str] = []
-    if explicit_given:
-        layout, source = explicit, "--ladder"
-        for meta, which in ((cand_meta, "candidate"), (ref_meta, "reference")):
-            try:
-                recorded = cmp.layout_from_metadata(meta, which)
-            except WptError:
-                recorded = None
-            if layout is not None and recorded is not None and (
-                    (len(recorded.roughness), recorded.rows) != (len(layout.roughness), layout.rows)):
-                notes.append(f"--ladder gives {len(layout.roughness)} rung(s) x rows {','.join(layout.rows)}, "
-                             f"the {which}'s metadata {len(recorded.roughness)} x {','.join(recorded.rows)}")
-    else:
-        layout, source = _metadata_layout(cand_meta, ref_meta, args.candidate, args.reference)
-
-    masks: dict[str, object] = {}
-    regions = []
-    if layout is not None:
-        camera = cmp.ladder_camera(len(layout.roughness), len(layout.rows), w, h)
-        for reg in cmp.ladder_regions(camera, layout, args.shrink):
-            n = int(reg.mask.sum())
-            if reg.kind == "rung" and n < 2:
-                raise WptError(
-                    f"the mask of rung {reg.name} holds {n} pixel{'s' if n != 1 else ''} at {w}x{h} "
-                    f"(at least 2 are needed): the image is too small or not of this ladder layout")
-            if n == 0:
-                notes.append(f"no {reg.name} pixels at {w}x{h}; the {reg.name} region is left out")
-                continue
-            masks[reg.name] = reg.mask
-            regions.append(reg)
-
-    flip_map = flip_mean = None
-    if heat_path is not None:
-        if cmp.flip_available():
-            flip_map, flip_mean = cmp.flip_error_map(cand, ref)
-        else:
-            print("wpt: note: FLIP skipped: the optional package flip-evaluator is not installed "
-                  "(pip install flip-evaluator)", file=sys.stderr)
-
-    whole = cmp.region_stats(cand, ref, None, None, "image", flip_map)
-    per_region = cmp.rung_stats(cand, ref, masks, None, flip_map)
-    stats = [whole, *per_region.values()]
-
-    # the verdict: rungs, or the whole image without a ladder
-    checked = [per_region[r.name] for r in regions if r.kind == "rung"] or [whole]
-    failed = cmp.exceeding(checked, args.max_rel_diff) if args.max_rel_diff is not None else []
-
-    # print
     print(f"candidate: {args.candidate}")
     print(f"reference: {args.reference}")
     print(f"size: {w}x{h}")
@@ -266,52 +228,132 @@ def run(args) -> int:
         why = "--ladder none" if explicit_given else "no ladder metadata in either file (see --ladder)"
         print(f"layout: whole image only ({why})")
     print()
-    print(format_table(stats, flip_map is not None))
+    print(format_table(stats, with_flip))
     print()
     print("diff: candidate - reference, mean over the region of each pixel's channel mean; s.e.: "
           "std/sqrt(n) of the per-pixel differences (pixel noise assumed independent); "
-          f"* |z| > {cmp.Z_FLAG:g}: unlikely to be noise")
+          f"* |z| > {Z_FLAG:g}: unlikely to be noise")
     for note in notes:
         print(f"note: {note}")
 
+
+def _write_heatmaps(heat_path: Path, cand, ref, heatmap_range, flip_map, flip_mean) -> dict:
+    """Writes the relative-error heatmap (colour-bar half range ``heatmap_range``, default from
+    the errors) and, with a FLIP map, its heatmap next to it; prints where. Returns the
+    JSON record of what was written."""
+    from wpt.analysis import compare as cmp
+    from wpt.io import images as image_io
+
+    rel = cmp.relative_error_map(cand, ref)
+    half = heatmap_range if heatmap_range is not None else cmp.nice_range(rel)
+    labels = ["+" + cmp.format_percent(half), "0", "-" + cmp.format_percent(half)]
+    image_io.write_png_rgb8(heat_path, cmp.heatmap_image(rel, -half, half, cmp.DIVERGING, labels))
+    print(f"heatmap: {heat_path} (relative error (c-r)/(r+{cmp.REL_EPS:g}), colour bar "
+          f"±{cmp.format_percent(half)})")
+    heat_info = {"path": str(heat_path), "range": half, "eps": cmp.REL_EPS}
+    if flip_map is not None:
+        fp = _flip_path(heat_path)
+        image_io.write_png_rgb8(fp, cmp.heatmap_image(flip_map, 0.0, 1.0, cmp.MAGMA, ["1", "0.5", "0"]))
+        print(f"FLIP map: {fp} (HDR-FLIP, mean {flip_mean:.4f})")
+        heat_info["flip_path"] = str(fp)
+    return heat_info
+
+
+def _print_verdict(checked, failed, regions, max_rel_diff: float) -> None:
+    """Prints FAIL with the ``failed`` figures, or OK with the largest |rel. diff| of the
+    ``checked`` ones (rungs, or the whole image)."""
+    worst = max(checked, key=lambda s: abs(s.rel_diff) if not math.isnan(s.rel_diff) else math.inf)
+    what = "rung" if any(r.kind == "rung" for r in regions) else "image"
+    if failed:
+        names = ", ".join(f"{s.name} ({_pct(s.rel_diff)})" for s in failed)
+        print(f"FAIL: |rel. diff| > {_pct(max_rel_diff, '.3g')} in {names}")
+    else:
+        print(f"OK: every {what}'s |rel. diff| <= {_pct(max_rel_diff, '.3g')} "
+              f"(largest {_pct(worst.rel_diff)}, {worst.name})")
+
+
+def _region_dicts(stats, regions) -> list[dict]:
+    """The JSON records of ``stats``: the region's kind (and a rung's row, index, roughness),
+    then its figures."""
+    kinds = {r.name: r for r in regions}
+    region_dicts = []
+    for s in stats:
+        d = {"kind": "image"}
+        reg = kinds.get(s.name)
+        if reg is not None:
+            d = {"kind": reg.kind}
+            if reg.kind == "rung":
+                d.update(row=reg.row, index=reg.index, roughness=reg.roughness)
+        d.update(s.to_dict())
+        region_dicts.append(d)
+    return region_dicts
+
+
+def _json_definitions() -> dict:
+    """The JSON file's definitions of its figures."""
+    from wpt.analysis.compare import PSNR_PEAK, REL_EPS
+
+    return {
+        "diff": "candidate - reference, per pixel the mean of R, G, B; mean over the region",
+        "stderr": "std(per-pixel diff, ddof=1)/sqrt(pixels): pixel noise assumed independent",
+        "rel_diff": "mean diff / mean reference (bias)",
+        "z": "mean diff / stderr",
+        "rmse": "sqrt(mean over pixels and channels of (c - r)^2)",
+        "rel_mse": f"mean over pixels and channels of (c - r)^2 / (r^2 + {REL_EPS:g})",
+        "psnr": f"10 log10({PSNR_PEAK:g}^2 / MSE), linear radiance; null if infinite",
+        "flip": "mean HDR-FLIP error over the region (flip-evaluator), null if not computed",
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# The command
+# --------------------------------------------------------------------------------------------
+
+
+def run(args) -> int:
+    """``wpt compare``: prints the figures of CANDIDATE against REFERENCE, whole image and per
+    ladder region, and writes the ``--heatmap`` PNGs and the ``--json`` file when asked.
+    Returns the exit status: 0, or :data:`EXIT_DIFFERS` when ``--max-rel-diff`` is exceeded;
+    bad input raises :class:`wpt.errors.WptError`."""
+    from wpt.analysis import compare as cmp
+    from wpt.io import images as image_io
+    _check_numbers(args)
+    explicit, explicit_given = _explicit_layout(args)
+    json_path = _check_out_file(args.json, "--json") if args.json is not None else None
+    heat_path = _check_out_file(args.heatmap, "--heatmap", ".png") if args.heatmap is not None else None
+
+    cand, cand_meta = image_io.read_rgb(args.candidate)
+    ref, ref_meta = image_io.read_rgb(args.reference)
+    cmp.check_images(cand, ref, (args.candidate, args.reference))
+    h, w = cand.shape[:2]
+
+    notes: list[str] = []
+    if explicit_given:
+        layout, source = explicit, "--ladder"
+        notes += _ladder_mismatch_notes(layout, cand_meta, ref_meta)
+    else:
+        layout, source = _metadata_layout(cand_meta, ref_meta, args.candidate, args.reference)
+    regions = _nonempty_regions(layout, w, h, args.shrink, notes)
+    masks: dict[str, object] = {reg.name: reg.mask for reg in regions}
+    flip_map, flip_mean = _flip_map(cand, ref) if heat_path is not None else (None, None)
+
+    whole = cmp.region_stats(cand, ref, None, None, "image", flip_map)
+    per_region = cmp.rung_stats(cand, ref, masks, None, flip_map)
+    stats = [whole, *per_region.values()]
+
+    # the verdict: rungs, or the whole image without a ladder
+    checked = [per_region[r.name] for r in regions if r.kind == "rung"] or [whole]
+    failed = cmp.exceeding(checked, args.max_rel_diff) if args.max_rel_diff is not None else []
+
+    _print_report(args, w, h, layout, source, explicit_given, stats, flip_map is not None, notes)
     heat_info = None
     if heat_path is not None:
-        rel = cmp.relative_error_map(cand, ref)
-        half = args.heatmap_range if args.heatmap_range is not None else cmp.nice_range(rel)
-        labels = ["+" + cmp.format_percent(half), "0", "-" + cmp.format_percent(half)]
-        image_io.write_png_rgb8(heat_path, cmp.heatmap_image(rel, -half, half, cmp.DIVERGING, labels))
-        print(f"heatmap: {heat_path} (relative error (c-r)/(r+{cmp.REL_EPS:g}), colour bar "
-              f"±{cmp.format_percent(half)})")
-        heat_info = {"path": str(heat_path), "range": half, "eps": cmp.REL_EPS}
-        if flip_map is not None:
-            fp = _flip_path(heat_path)
-            image_io.write_png_rgb8(fp, cmp.heatmap_image(flip_map, 0.0, 1.0, cmp.MAGMA, ["1", "0.5", "0"]))
-            print(f"FLIP map: {fp} (HDR-FLIP, mean {flip_mean:.4f})")
-            heat_info["flip_path"] = str(fp)
-
+        heat_info = _write_heatmaps(heat_path, cand, ref, args.heatmap_range, flip_map, flip_mean)
     if args.max_rel_diff is not None:
-        worst = max(checked, key=lambda s: abs(s.rel_diff) if not math.isnan(s.rel_diff) else math.inf)
-        what = "rung" if any(r.kind == "rung" for r in regions) else "image"
-        if failed:
-            names = ", ".join(f"{s.name} ({_pct(s.rel_diff)})" for s in failed)
-            print(f"FAIL: |rel. diff| > {_pct(args.max_rel_diff, '.3g')} in {names}")
-        else:
-            print(f"OK: every {what}'s |rel. diff| <= {_pct(args.max_rel_diff, '.3g')} "
-                  f"(largest {_pct(worst.rel_diff)}, {worst.name})")
+        _print_verdict(checked, failed, regions, args.max_rel_diff)
 
     status = EXIT_DIFFERS if failed else 0
     if json_path is not None:
-        kinds = {r.name: r for r in regions}
-        region_dicts = []
-        for s in stats:
-            d = {"kind": "image"}
-            reg = kinds.get(s.name)
-            if reg is not None:
-                d = {"kind": reg.kind}
-                if reg.kind == "rung":
-                    d.update(row=reg.row, index=reg.index, roughness=reg.roughness)
-            d.update(s.to_dict())
-            region_dicts.append(d)
         payload = {
             "candidate": str(args.candidate),
             "reference": str(args.reference),
@@ -321,17 +363,8 @@ def run(args) -> int:
                 "roughness": list(layout.roughness), "rows": list(layout.rows), "source": source,
                 "shrink": args.shrink,
             },
-            "definitions": {
-                "diff": "candidate - reference, per pixel the mean of R, G, B; mean over the region",
-                "stderr": "std(per-pixel diff, ddof=1)/sqrt(pixels): pixel noise assumed independent",
-                "rel_diff": "mean diff / mean reference (bias)",
-                "z": "mean diff / stderr",
-                "rmse": "sqrt(mean over pixels and channels of (c - r)^2)",
-                "rel_mse": f"mean over pixels and channels of (c - r)^2 / (r^2 + {cmp.REL_EPS:g})",
-                "psnr": f"10 log10({cmp.PSNR_PEAK:g}^2 / MSE), linear radiance; null if infinite",
-                "flip": "mean HDR-FLIP error over the region (flip-evaluator), null if not computed",
-            },
-            "regions": region_dicts,
+            "definitions": _json_definitions(),
+            "regions": _region_dicts(stats, regions),
             "flip": {"available": cmp.flip_available(), "mean": flip_mean},
             "heatmap": heat_info,
             "max_rel_diff": args.max_rel_diff,
@@ -342,3 +375,38 @@ def run(args) -> int:
         _write_json(json_path, payload)
         print(f"json: {json_path}")
     return status
+
+
+def _nonempty_regions(layout, w: int, h: int, shrink: float, notes: list[str]) -> list:
+    """The regions (rungs, ground, sky) of ``layout`` at w x h that hold pixels, none without a
+    layout. An empty ground or sky is left out with a note in ``notes``; a rung needs at least
+    2 pixels (WptError: the image is too small or not of this layout)."""
+    from wpt.analysis import compare as cmp
+
+    regions = []
+    if layout is None:
+        return regions
+    camera = cmp.ladder_camera(len(layout.roughness), len(layout.rows), w, h)
+    for reg in cmp.ladder_regions(camera, layout, shrink):
+        n = int(reg.mask.sum())
+        if reg.kind == "rung" and n < 2:
+            raise WptError(
+                f"the mask of rung {reg.name} holds {n} pixel{'s' if n != 1 else ''} at {w}x{h} "
+                f"(at least 2 are needed): the image is too small or not of this ladder layout")
+        if n == 0:
+            notes.append(f"no {reg.name} pixels at {w}x{h}; the {reg.name} region is left out")
+            continue
+        regions.append(reg)
+    return regions
+
+
+def _flip_map(cand, ref):
+    """(HDR-FLIP error map, its mean), or (None, None) with a note on stderr when the optional
+    package flip-evaluator is not installed."""
+    from wpt.analysis import compare as cmp
+
+    if cmp.flip_available():
+        return cmp.flip_error_map(cand, ref)
+    print("wpt: note: FLIP skipped: the optional package flip-evaluator is not installed "
+          "(pip install flip-evaluator)", file=sys.stderr)
+    return None, None

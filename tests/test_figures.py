@@ -11,7 +11,7 @@ import pytest
 import wpt.core.ndf
 import wpt.ndf
 from wpt import cli
-from wpt.analysis import figures, sheet
+from wpt.analysis import figures, font, sheet
 from wpt.io import images as image_io
 
 
@@ -177,8 +177,8 @@ def test_heightfield_bad_values(tmp_path, capsys, argv, message):
 def test_font_covers_the_labels():
     for text in [*wpt.ndf.NDFS, "r = 0.25", "0123456789.-"]:
         for ch in text:
-            assert ch in sheet.GLYPHS, ch
-    m = sheet.text_mask("ggx", 2)
+            assert ch in font.LABELS.glyphs, ch
+    m = font.LABELS.mask("ggx", 2)
     assert m.shape == (18, 34) and m.any()
 
 

@@ -32,7 +32,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wpt import scene as sc
+from wpt.analysis.font import DIGITS
 from wpt.errors import WptError
+from wpt.scene import ladder_camera  # noqa: F401 (this module's API: the camera the regions assume)
+from wpt.scene.camera import ray_sphere, rays_through
 from wpt.scene.spec import Camera
 
 #: Masks keep this fraction of the sphere radius away from every silhouette.
@@ -201,17 +205,6 @@ class LadderLayout:
         return names
 
 
-def ladder_camera(n_rungs: int, n_rows: int, width: int, height: int) -> Camera:
-    """The default ladder's camera (:func:`wpt.scene.default_ladder`) at ``width`` x ``height``,
-    without building the scene (which would import Warp for its registry checks)."""
-    from wpt import scene as sc
-
-    lift = 0.5 * sc.ROW_SPACING * (n_rows - 1)
-    d = sc.ladder_camera_distance(n_rungs)
-    return Camera(origin=(0.0, 2.5 + lift, d), target=(0.0, 1.0 + lift, 0.0), up=(0.0, 1.0, 0.0),
-                  fov_deg=sc.LADDER_FOV_DEG, width=int(width), height=int(height))
-
-
 def layout_from_metadata(meta: Mapping[str, object], shown: str = "image") -> LadderLayout | None:
     """The ladder layout recorded by ``wpt render`` (``wpt:roughness``, ``wpt:rows``,
     ``wpt:material``), or None for an image without it or of a general scene."""
@@ -230,24 +223,8 @@ def layout_from_metadata(meta: Mapping[str, object], shown: str = "image") -> La
     return LadderLayout(roughness, rows, labels if len(labels) == len(rows) and all(labels) else None)
 
 
-def _rays_through(camera: Camera, x: np.ndarray, y: np.ndarray):
-    """Unit rays through image positions (x, y) (pixels, row 0 at the top), the convention of
-    :mod:`wpt.scene.camera`."""
-    from wpt.scene.camera import camera_basis
-
-    o, f, r, u, th = camera_basis(camera)
-    w, h = camera.width, camera.height
-    sx = (2 * x / w - 1) * th
-    sy = (1 - 2 * y / h) * th * h / w
-    d = f + sx[..., None] * r + sy[..., None] * u
-    return d / np.linalg.norm(d, axis=-1, keepdims=True), o
-
-
 def _classify(o, d, centers, radius: float, grow: float) -> np.ndarray:
     """Per ray: 1 ground, 0 nothing, -1 a sphere grown by ``grow`` or the light (grown too)."""
-    from wpt import scene as sc
-    from wpt.scene.camera import ray_sphere
-
     near_sphere = np.zeros(d.shape[:-1], bool)
     for c in centers:
         near_sphere |= np.isfinite(ray_sphere(o, d, c, radius * (1 + grow)))
@@ -284,9 +261,6 @@ def ladder_regions(camera: Camera, layout: LadderLayout, shrink: float = SHRINK)
     """The regions of a default-ladder image seen by ``camera``: one per rung (row by row,
     bottom row first), then ``ground`` and ``sky`` (see the module docstring). Empty regions
     are returned as they are (callers decide what to do with them)."""
-    from wpt import scene as sc
-    from wpt.scene.camera import ray_sphere
-
     if not 0.0 <= shrink < 1.0:
         raise WptError(f"shrink must be in [0, 1) (got {shrink!r})")
     n, nrows = len(layout.roughness), len(layout.rows)
@@ -294,7 +268,7 @@ def ladder_regions(camera: Camera, layout: LadderLayout, shrink: float = SHRINK)
     radius = 1.0
     h, w = camera.height, camera.width
     yc, xc = np.mgrid[0:h, 0:w] + 0.5
-    d, o = _rays_through(camera, xc, yc)  # pixel centres
+    d, o = rays_through(camera, xc, yc)  # pixel centres
     hits = np.stack([ray_sphere(o, d, c, radius) for c in centers])  # (S, H, W) full spheres
     regions: list[Region] = []
     for k, (name, c) in enumerate(zip(layout.rung_names(), centers)):
@@ -309,7 +283,7 @@ def ladder_regions(camera: Camera, layout: LadderLayout, shrink: float = SHRINK)
     # centres and corners of every pixel must agree for ground and sky
     centre = _classify(o, d, centers, radius, shrink)
     yk, xk = np.mgrid[0 : h + 1, 0 : w + 1].astype(float)
-    dk, _ = _rays_through(camera, xk, yk)
+    dk, _ = rays_through(camera, xk, yk)
     corner = _classify(o, dk, centers, radius, shrink)
     quad = np.stack([corner[:-1, :-1], corner[:-1, 1:], corner[1:, :-1], corner[1:, 1:], centre])
     regions.append(Region("ground", "ground", np.all(quad == 1, axis=0)))
@@ -367,31 +341,6 @@ def colorize(values: np.ndarray, vmin: float, vmax: float, stops: np.ndarray = D
     return np.round(rgb * 255.0).astype(np.uint8)
 
 
-# A 3 x 5 bitmap font for colour-bar labels.
-_FONT = {
-    "0": "111101101101111", "1": "010110010010111", "2": "111001111100111", "3": "111001111001111",
-    "4": "101101111001001", "5": "111100111001111", "6": "111100111101111", "7": "111001001001001",
-    "8": "111101111101111", "9": "111101111001111", ".": "000000000000010", "+": "000010111010000",
-    "-": "000000111000000", "%": "101001010100101", "e": "010101111100011", " ": "000000000000000",
-}
-
-
-def _draw_text(img: np.ndarray, text: str, x: int, y: int, scale: int, colour=(0, 0, 0)) -> None:
-    """Draw ``text`` with its top-left corner at (x, y), clipped to the image."""
-    h, w = img.shape[:2]
-    for k, ch in enumerate(text):
-        bits = np.array([int(b) for b in _FONT.get(ch, _FONT[" "])], bool).reshape(5, 3)
-        glyph = np.kron(bits, np.ones((scale, scale), bool))
-        gx, gy = x + k * 4 * scale, y
-        for (yy, xx) in zip(*np.nonzero(glyph)):
-            if 0 <= gy + yy < h and 0 <= gx + xx < w:
-                img[gy + yy, gx + xx] = colour
-
-
-def _label_width(text: str, scale: int) -> int:
-    return (4 * len(text) - 1) * scale
-
-
 def format_percent(fraction: float) -> str:
     """``0.05`` -> ``5%``, ``0.001`` -> ``0.1%`` (for colour-bar labels)."""
     return f"{fraction * 100:g}%"
@@ -409,7 +358,7 @@ def heatmap_image(values: np.ndarray, vmin: float, vmax: float, stops: np.ndarra
     scale = max(1, h // 128)
     margin = 3 * scale
     bar_w = 6 * scale
-    text_w = max(_label_width(t, scale) for t in labels)
+    text_w = max(DIGITS.text_width(t, scale) for t in labels)
     panel_w = margin + bar_w + 2 * scale + text_w + margin
     out = np.full((h, w + panel_w, 3), 255, np.uint8)
     out[:, :w] = colorize(v, vmin, vmax, stops)
@@ -426,7 +375,7 @@ def heatmap_image(values: np.ndarray, vmin: float, vmax: float, stops: np.ndarra
         if y1 - y0 >= 3 * 6 * scale:  # room for three labels
             tx = bx + bar_w + 2 * scale
             for text, yc in zip(labels, (y0, (y0 + y1) // 2, y1 - 1)):
-                _draw_text(out, text, tx, int(yc - 2.5 * scale + 0.5), scale)
+                DIGITS.draw(out, text, tx, int(yc - 2.5 * scale + 0.5), (0, 0, 0), scale)
     return out
 
 

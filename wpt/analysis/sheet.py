@@ -9,7 +9,7 @@ images are written. It writes two more files beside them:
   ``wpt:row_height`` and ``wpt:rows_file`` (the per-NDF EXR of each row).
 - ``sheet_<...>.png``: an sRGB preview of the same rows, separated by thin white gaps, with the
   NDF name of each row on the left and ``r = <roughness>`` above each ladder column, drawn with
-  the small bitmap font below (no matplotlib needed).
+  the bitmap font :data:`wpt.analysis.font.LABELS` (no matplotlib needed).
 
 numpy only; the EXR and PNG are written by :mod:`wpt.io.images`.
 """
@@ -22,100 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from wpt.analysis.font import LABELS
 from wpt.errors import WptError
-
-# --------------------------------------------------------------------------------------------
-# A 5 x 9 bitmap font (rows 0-6 above the baseline, 7-8 descenders), drawn by hand for the
-# labels' characters: lower-case letters, digits and a little punctuation.
-# --------------------------------------------------------------------------------------------
-
-_GLYPHS_TEXT = {
-    "a": "..... ..... .###. ....# .#### #...# .####",
-    "b": "#.... #.... ####. #...# #...# #...# ####.",
-    "c": "..... ..... .###. #.... #.... #.... .###.",
-    "d": "....# ....# .#### #...# #...# #...# .####",
-    "e": "..... ..... .###. #...# ##### #.... .###.",
-    "f": "..##. .#... ####. .#... .#... .#... .#...",
-    "g": "..... ..... .#### #...# #...# #...# .#### ....# .###.",
-    "h": "#.... #.... ####. #...# #...# #...# #...#",
-    "i": "..#.. ..... .##.. ..#.. ..#.. ..#.. .###.",
-    "j": "...#. ..... ..##. ...#. ...#. ...#. ...#. #..#. .##..",
-    "k": "#.... #.... #..#. #.#.. ##... #.#.. #..#.",
-    "l": ".##.. ..#.. ..#.. ..#.. ..#.. ..#.. .###.",
-    "m": "..... ..... ##.#. #.#.# #.#.# #.#.# #.#.#",
-    "n": "..... ..... ####. #...# #...# #...# #...#",
-    "o": "..... ..... .###. #...# #...# #...# .###.",
-    "p": "..... ..... ####. #...# #...# #...# ####. #.... #....",
-    "q": "..... ..... .#### #...# #...# #...# .#### ....# ....#",
-    "r": "..... ..... #.##. ##..# #.... #.... #....",
-    "s": "..... ..... .#### #.... .###. ....# ####.",
-    "t": ".#... .#... ####. .#... .#... .#..# ..##.",
-    "u": "..... ..... #...# #...# #...# #..## .##.#",
-    "v": "..... ..... #...# #...# #...# .#.#. ..#..",
-    "w": "..... ..... #...# #...# #.#.# #.#.# .#.#.",
-    "x": "..... ..... #...# .#.#. ..#.. .#.#. #...#",
-    "y": "..... ..... #...# #...# #...# #...# .#### ....# .###.",
-    "z": "..... ..... ##### ...#. ..#.. .#... #####",
-    "0": ".###. #...# #..## #.#.# ##..# #...# .###.",
-    "1": "..#.. .##.. ..#.. ..#.. ..#.. ..#.. .###.",
-    "2": ".###. #...# ....# ...#. ..#.. .#... #####",
-    "3": "####. ....# ....# .###. ....# ....# ####.",
-    "4": "...#. ..##. .#.#. #..#. ##### ...#. ...#.",
-    "5": "##### #.... ####. ....# ....# #...# .###.",
-    "6": "..##. .#... #.... ####. #...# #...# .###.",
-    "7": "##### ....# ...#. ..#.. .#... .#... .#...",
-    "8": ".###. #...# #...# .###. #...# #...# .###.",
-    "9": ".###. #...# #...# .#### ....# ...#. .##..",
-    ".": "..... ..... ..... ..... ..... .##.. .##..",
-    ",": "..... ..... ..... ..... ..... ..##. ..#.. .#...",
-    ":": "..... ..... .##.. .##.. ..... .##.. .##..",
-    "_": "..... ..... ..... ..... ..... ..... ..... #####",
-    "-": "..... ..... ..... ..... .###. ..... .....",
-    "+": "..... ..... ..#.. ..#.. ##### ..#.. ..#..",
-    "=": "..... ..... ..... ##### ..... ##### .....",
-    "(": "...#. ..#.. .#... .#... .#... ..#.. ...#.",
-    ")": ".#... ..#.. ...#. ...#. ...#. ..#.. .#...",
-    "?": ".###. #...# ....# ...#. ..#.. ..... ..#..",
-    " ": "",
-}
-GLYPH_W, GLYPH_H, ADVANCE = 5, 9, 6
-
-
-def _glyph(rows: str) -> np.ndarray:
-    g = np.zeros((GLYPH_H, GLYPH_W), dtype=bool)
-    for i, row in enumerate(rows.split()):
-        g[i] = [c == "#" for c in row]
-    return g
-
-
-GLYPHS: dict[str, np.ndarray] = {c: _glyph(rows) for c, rows in _GLYPHS_TEXT.items()}
-
-
-def text_mask(text: str, scale: int = 1) -> np.ndarray:
-    """A boolean (9 s, 6 s len - s) mask of ``text`` (lower-cased; unknown characters draw '?')."""
-    text = str(text).lower()
-    width = max(ADVANCE * len(text) - 1, 1)
-    m = np.zeros((GLYPH_H, width), dtype=bool)
-    for i, ch in enumerate(text):
-        m[:, ADVANCE * i:ADVANCE * i + GLYPH_W] = GLYPHS.get(ch, GLYPHS["?"])
-    return np.kron(m, np.ones((scale, scale), dtype=bool)) if scale > 1 else m
-
-
-def text_width(text: str, scale: int = 1) -> int:
-    return max(ADVANCE * len(text) - 1, 1) * scale
-
-
-def draw_text(canvas: np.ndarray, text: str, x: int, y: int, colour, scale: int = 1) -> None:
-    """Paint ``text`` into an (H, W, 3) image with its top-left corner at column x, row y (clipped)."""
-    m = text_mask(text, scale)
-    h, w = m.shape
-    x0, y0 = max(x, 0), max(y, 0)
-    x1, y1 = min(x + w, canvas.shape[1]), min(y + h, canvas.shape[0])
-    if x1 <= x0 or y1 <= y0:
-        return
-    sub = m[y0 - y:y1 - y, x0 - x:x1 - x]
-    canvas[y0:y1, x0:x1][sub] = colour
-
 
 # --------------------------------------------------------------------------------------------
 # The sheet
@@ -149,14 +57,14 @@ def compose_sheet(images: Sequence[np.ndarray], row_labels: Sequence[str],
     s = label_scale(h, w) if scale is None else int(scale)
     pad = 4 * s
     gap = 2 * s
-    left = max(text_width(t, s) for t in row_labels) + 2 * pad
-    top = GLYPH_H * s + 2 * pad if column_labels else gap
+    left = max(LABELS.text_width(t, s) for t in row_labels) + 2 * pad
+    top = LABELS.height * s + 2 * pad if column_labels else gap
     n = len(images)
     sheet = np.full((top + n * h + (n - 1) * gap + gap, left + w + gap, 3), BACKGROUND, dtype=np.float32)
     for i, (im, label) in enumerate(zip(images, row_labels)):
         y = top + i * (h + gap)
         sheet[y:y + h, left:left + w] = im
-        draw_text(sheet, label, pad, y + (h - (GLYPH_H - 2) * s) // 2, INK, s)
+        LABELS.draw(sheet, label, pad, y + (h - (LABELS.height - 2) * s) // 2, INK, s)
     xs = [float(x) for x in column_x][:len(column_labels)]
     if xs:
         # One form for every column: the full labels if no two neighbours overlap (with s px between
@@ -165,13 +73,13 @@ def compose_sheet(images: Sequence[np.ndarray], row_labels: Sequence[str],
         short = [t.split("=")[-1].strip() for t in full]
 
         def fits(texts):
-            ws = [text_width(t, s) for t in texts]
+            ws = [LABELS.text_width(t, s) for t in texts]
             return all((ws[k] + ws[k + 1]) / 2 + s <= abs(xs[k + 1] - xs[k]) for k in range(len(xs) - 1))
 
         for texts in (full, short):
             if fits(texts):
                 for text, x in zip(texts, xs):
-                    draw_text(sheet, text, int(round(left + x - text_width(text, s) / 2)), pad, INK, s)
+                    LABELS.draw(sheet, text, int(round(left + x - LABELS.text_width(text, s) / 2)), pad, INK, s)
                 break
     return sheet
 

@@ -335,6 +335,22 @@ def ladder_camera_distance(n: int) -> float:
     return 16.0 * (1.25 * (n - 1) + 1.0) / 11.0
 
 
+def ladder_camera(n_rungs: int, n_rows: int = 1, width: int | None = None, height: int | None = None) -> Camera:
+    """The ladder's camera for ``n_rungs`` spheres per row and ``n_rows`` rows: from z =
+    :func:`ladder_camera_distance`, 1.5 above the centre of the spheres (x = 0, y = 1 + lift, lift =
+    half the rows' extent) and looking at it, at ``width`` x ``height`` pixels (default
+    RUNG_WIDTH_PX per rung x ROW_HEIGHT_PX per row)."""
+    lift = 0.5 * ROW_SPACING * (n_rows - 1)
+    return Camera(
+        origin=(0.0, 2.5 + lift, ladder_camera_distance(n_rungs)),
+        target=(0.0, 1.0 + lift, 0.0),
+        up=(0.0, 1.0, 0.0),
+        fov_deg=LADDER_FOV_DEG,
+        width=int(RUNG_WIDTH_PX * n_rungs if width is None else width),
+        height=int(ROW_HEIGHT_PX * n_rows if height is None else height),
+    )
+
+
 def sphere_centers(n: int, rows: int = 1) -> list[tuple[float, float, float]]:
     """Centres of the ladder spheres, row-major: row j (0 = bottom) at y = 1 + 2.5 j, sphere i at
     x = (i - (N - 1) / 2) 2.5, z = 0."""
@@ -431,19 +447,9 @@ def default_ladder(
     lv, lf, _ = quad(LADDER_LIGHT_CENTER, (LADDER_LIGHT_SIZE, LADDER_LIGHT_SIZE), (0.0, -1.0, 0.0))
     light = AreaLight(lv, lf, LADDER_LIGHT_RADIANCE, name="key")
 
-    lift = 0.5 * ROW_SPACING * (nrows - 1)
-    d = ladder_camera_distance(n)
-    camera = Camera(
-        origin=(0.0, 2.5 + lift, d),
-        target=(0.0, 1.0 + lift, 0.0),
-        up=(0.0, 1.0, 0.0),
-        fov_deg=LADDER_FOV_DEG,
-        width=RUNG_WIDTH_PX * n,
-        height=ROW_HEIGHT_PX * nrows,
-    )
     return SceneSpec(
         name=name,
-        camera=camera,
+        camera=ladder_camera(n, nrows),
         materials=tuple(materials),
         objects=tuple(objects),
         env_radiance=LADDER_ENV,

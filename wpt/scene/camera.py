@@ -26,18 +26,32 @@ def camera_basis(camera: Camera):
     return o, f, r, u, math.tan(math.radians(camera.fov_deg) / 2)
 
 
-def camera_rays(camera: Camera, sub: int = 1):
-    """Unit ray directions through a sub x sub grid of points inside every pixel, shape
-    (H, W, sub*sub, 3) (sub = 1: pixel centres), and the origin (3,)."""
+def rays_through(camera: Camera, x, y):
+    """Unit ray directions through image positions (x, y) (arrays of pixels, broadcast; row 0 at
+    the top, (0, 0) the image's top-left corner), shape broadcast(x, y) + (3,), and the origin (3,)."""
     o, f, r, u, th = camera_basis(camera)
     w, h = camera.width, camera.height
-    offs = (np.arange(sub) + 0.5) / sub
-    ox, oy = np.meshgrid(offs, offs, indexing="xy")
-    x = np.arange(w)[None, :, None] + ox.reshape(-1)[None, None, :]
-    y = np.arange(h)[:, None, None] + oy.reshape(-1)[None, None, :]
+    x, y = np.asarray(x, float), np.asarray(y, float)
     sx, sy = np.broadcast_arrays((2 * x / w - 1) * th, (1 - 2 * y / h) * th * h / w)
     d = f + sx[..., None] * r + sy[..., None] * u
     return d / np.linalg.norm(d, axis=-1, keepdims=True), o
+
+
+def subpixel_rays(camera: Camera, rows, cols, offsets):
+    """Unit ray directions (N, K, 3) through pixels (rows[i], cols[i]) at the fractional
+    positions ``offsets`` (K, 2) = (dx, dy) inside the pixel, and the origin (3,)."""
+    rows, cols, offsets = np.asarray(rows, float), np.asarray(cols, float), np.asarray(offsets, float)
+    return rays_through(camera, cols[:, None] + offsets[None, :, 0], rows[:, None] + offsets[None, :, 1])
+
+
+def camera_rays(camera: Camera, sub: int = 1):
+    """Unit ray directions through a sub x sub grid of points inside every pixel, shape
+    (H, W, sub*sub, 3) (sub = 1: pixel centres), and the origin (3,)."""
+    offs = (np.arange(sub) + 0.5) / sub
+    ox, oy = np.meshgrid(offs, offs, indexing="xy")
+    x = np.arange(camera.width)[None, :, None] + ox.reshape(-1)[None, None, :]
+    y = np.arange(camera.height)[:, None, None] + oy.reshape(-1)[None, None, :]
+    return rays_through(camera, x, y)
 
 
 def ray_sphere(o, d, center, radius):

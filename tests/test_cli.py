@@ -19,6 +19,7 @@ from conftest import TINY_ROUGHNESS, build_tiny_ladder, project, projected_radiu
 from wpt import cli
 from wpt import scene as sc
 from wpt.io import images as image_io
+from wpt.io import outputs
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ROOT / "scenes"
@@ -240,14 +241,14 @@ def test_cuda_without_device(tmp_path, capsys):
 
 
 def test_default_output_name():
-    assert cli.output_stem(sc.default_ladder(), None) == "ladder_ggx_r0.1-0.9x9_gold_vndf_hc_64spp_s0"
+    assert outputs.output_stem(sc.default_ladder(), None) == "ladder_ggx_r0.1-0.9x9_gold_vndf_hc_64spp_s0"
     s = sc.default_ladder("phong", (0.1, 0.5, 0.9), material="silver", rows=("metal", "plastic"),
                           masking="vcavity", spp=4, seed=3)
-    assert cli.output_stem(s, (96, 64)) == "ladder_phong_r0.1-0.9x3_silver-plastic_dcos_vc_4spp_s3_96x64"
-    assert cli.roughness_tag((0.1, 0.2, 0.9)) == "r0.1_0.2_0.9"
-    assert cli.roughness_tag((0.5,)) == "r0.5"
-    assert cli.roughness_tag((0.1, 0.2, 0.3, 0.4, 0.5, 0.9)).startswith("r0.1-0.9x6-")
-    assert cli.output_stem(sc.load_scene(SCENES / "furnace.toml"), None) == "furnace_ggx_vndf_hc_64spp_s0"
+    assert outputs.output_stem(s, (96, 64)) == "ladder_phong_r0.1-0.9x3_silver-plastic_dcos_vc_4spp_s3_96x64"
+    assert outputs.roughness_tag((0.1, 0.2, 0.9)) == "r0.1_0.2_0.9"
+    assert outputs.roughness_tag((0.5,)) == "r0.5"
+    assert outputs.roughness_tag((0.1, 0.2, 0.3, 0.4, 0.5, 0.9)).startswith("r0.1-0.9x6-")
+    assert outputs.output_stem(sc.load_scene(SCENES / "furnace.toml"), None) == "furnace_ggx_vndf_hc_64spp_s0"
 
 
 def test_render_writes_exr_png_and_metadata(tmp_path, capsys, fake_render):

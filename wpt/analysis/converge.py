@@ -17,8 +17,8 @@ of the directional albedo
 where it hits. :func:`albedo_quadrature` computes E by deterministic float64 quadrature of the
 renderer's own BRDF (``wpt.bsdf.make(..., fresnel="one", precision="float64").eval``) over
 microfacet normals, E = int f cos(theta_i) 4 |wo.h| dwh with wi = reflect(wo, h), on the exact
-domain of h (:func:`albedo_rule`); :func:`albedo_table` tabulates it once per (NDF, alpha,
-masking) on :data:`N_MU` nodes and interpolates with a cubic spline; :func:`furnace_image`
+domain of h (:func:`wpt.core.quadrature.reflect_h_grid`); :func:`albedo_table` tabulates it once
+per (NDF, alpha, masking) on :data:`N_MU` nodes and interpolates with a cubic spline; :func:`furnace_image`
 integrates every pixel with a fixed :data:`SUBPIXEL` x :data:`SUBPIXEL` Gauss-Legendre rule of
 rays against the analytic spheres.
 
@@ -58,7 +58,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from wpt.core.quadrature import gauss_legendre, reflect_h_grid
 from wpt.errors import WptError
+from wpt.io.outputs import roughness_tag
+from wpt.names import MASKINGS, NDFS
+from wpt.scene.camera import ray_sphere, subpixel_rays
 from wpt.scene.spec import Material, SceneSpec
 
 N_MU = 64  #: nodes of the E(mu) table, uniform in sqrt(s), s = a/(1 + a), a = cot(theta_o)/alpha
@@ -78,140 +82,21 @@ MU_MIN = 1.0e-9  #: the table's first node (mu = 0) holds E(MU_MIN), the limit a
 # --------------------------------------------------------------------------------------------
 
 
-@functools.lru_cache(maxsize=16)
-def _gauss(n: int):
-    return np.polynomial.legendre.leggauss(n)
-
-
-def graded_gl(lo: float, hi: float, scale_lo: float, scale_hi: float, n: int = 32):
-    """Composite Gauss-Legendre rule on [lo, hi] whose panels grow geometrically (x 2) from both
-    ends towards the middle, the first ones scale/8 wide (``wpt.core.tables._composite_gl`` graded from
-    both ends): resolves a feature of width ~scale at either end and a smooth remainder."""
-    mid = 0.5 * (lo + hi)
-
-    def side(length: float, scale: float) -> np.ndarray:
-        edges, w = [0.0], max(scale, 1e-12) / 8.0
-        while edges[-1] < length:
-            edges.append(min(length, edges[-1] + w))
-            w *= 2.0
-        return np.asarray(edges)
-
-    edges = np.concatenate([lo + side(mid - lo, scale_lo), (hi - side(hi - mid, scale_hi))[::-1][1:]])
-    a, b = edges[:-1], edges[1:]
-    x, w = _gauss(n)
-    half = 0.5 * (b - a)
-    return ((0.5 * (a + b))[:, None] + half[:, None] * x).reshape(-1), (half[:, None] * w).reshape(-1)
-
-
-def _vcavity_kinks(th, mu: float, s: float):
-    """(N, D) pairs of the azimuths where the vcavity min() switches branch, cos(phi_h) = N/D:
-    2 cos_m mu_o = wo.h, mu_i = mu_o and 2 cos_m mu_i = wo.h (wi = reflect(wo, h))."""
-    st, ct = np.sin(th), np.cos(th)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        third = 2 * mu * ct / (4 * ct * ct - 1) - mu * ct
-    return ((mu * ct, s * st), (mu * st, s * ct), (third, s * st))
-
-
-def _vcavity_theta_breaks(mu: float, s: float, th_e: float, n: int = 4001) -> list[float]:
-    """theta_h where a vcavity kink curve enters or leaves the integration domain (cos(phi_h) = +-1
-    or the reflecting boundary cos(phi_h) = -mu cos(2 theta)/(s sin(2 theta))): found on a fine grid
-    and refined by bisection. At normal incidence (s = 0) the curves are circles theta_h = const."""
-    th = np.linspace(0.0, th_e, n)[1:-1]
-
-    def funcs(x):
-        out = []
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            for num, den in _vcavity_kinks(x, mu, s):
-                out += [num - den, num + den, num * s * np.sin(2 * x) + mu * np.cos(2 * x) * den]
-        return np.stack(out)
-
-    v = funcs(th)
-    ok = np.isfinite(v[:, :-1]) & np.isfinite(v[:, 1:]) & (np.sign(v[:, :-1]) * np.sign(v[:, 1:]) < 0)
-    j, i = np.nonzero(ok)
-    lo, hi, flo = th[i], th[i + 1], v[j, i]
-    for _ in range(50):  # bisection of every bracket at once
-        mid = 0.5 * (lo + hi)
-        fm = funcs(mid)[j, np.arange(len(j))]
-        left = np.sign(fm) == np.sign(flo)
-        lo, flo = np.where(left, mid, lo), np.where(left, fm, flo)
-        hi = np.where(left, hi, mid)
-    return list(0.5 * (lo + hi))
-
-
-def albedo_rule(mu: float, alpha: float, masking: str = "height-correlated", *, n_phi: int = N_PHI,
-                n_theta: int = 32, refine: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """Quadrature rule (h (M, 3), weights (M,)) over the microfacet normals h whose mirror
-    direction reflect(wo, h) lies above the horizon, for wo = (sqrt(1 - mu^2), 0, mu):
-    sum w g(h) ~ int g(h) dwh for integrands even in phi_h.
-
-    The domain is exact: with theta_o = acos(mu), every azimuth reflects upwards for
-    theta_h < theta_k = (pi/2 - theta_o)/2, none for theta_h > theta_e = (pi/2 + theta_o)/2, and in
-    between |phi_h| < acos(-mu cos(2 theta_h) / (sin(theta_o) sin(2 theta_h))). theta_h is split at
-    theta_k and theta_e and each piece integrated by :func:`graded_gl` (``n_theta`` nodes per
-    panel): panels of width alpha/8 at theta_h = 0 (the lobe), and of width ~sin(2 theta_o)/32 at
-    theta_k and theta_e, where the azimuth range opens and closes within ~sin(2 theta_o)/8 (only
-    ~mu/4 at grazing views: graded from alpha alone, the rule errs by 7e-5 at mu = 1e-3). phi_h is
-    integrated by ``n_phi``-node Gauss-Legendre on [0, phi_max] (x 2 for the mirror half); f cos
-    vanishes linearly at the horizon, so the integrand is smooth on every cell. For ``vcavity``
-    masking the azimuth range is also split where the min() in G switches branch (cos(phi_h) =
-    cot(theta_o) cot(theta_h), cot(theta_o) tan(theta_h) and the wi-side root), and theta_h where
-    those curves enter or leave the domain (:func:`_vcavity_theta_breaks`), so that its kinks fall
-    on cell boundaries. ``refine`` divides
-    every panel scale (for convergence checks).
-    """
-    mu = float(min(max(mu, 0.0), 1.0))
-    s = math.sqrt(max(0.0, 1.0 - mu * mu))
-    th_o = math.atan2(s, mu)
-    a = max(float(alpha), 1.0e-4) / refine
-    edge = min(a, max(0.25 * math.sin(2.0 * th_o), 1e-7) / refine)
-    th_k, th_e = (math.pi / 2 - th_o) / 2, (math.pi / 2 + th_o) / 2
-    vcav = masking == "vcavity"
-    breaks = {0.0, th_k, th_e}
-    if vcav:
-        breaks |= set(_vcavity_theta_breaks(mu, s, th_e))
-    breaks = sorted(b for b in breaks if 0.0 <= b <= th_e)
-    # theta_h < theta_k integrates the full azimuth range of a smooth integrand: no grading needed there
-    segs = [graded_gl(lo, hi, edge if lo == th_k else a, edge if hi == th_e else a, n_theta)
-            for lo, hi in zip(breaks[:-1], breaks[1:]) if hi > lo]
-    th = np.concatenate([x for x, _ in segs])
-    wt = np.concatenate([w for _, w in segs])
-    st, ct = np.sin(th), np.cos(th)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        c = -mu * np.cos(2 * th) / (s * np.sin(2 * th))
-    c = np.where(th <= th_k, -1.0, np.clip(np.nan_to_num(c, nan=-1.0, posinf=1.0, neginf=-1.0), -1.0, 1.0))
-    pmax = np.arccos(c)
-    cuts = [np.zeros_like(th), pmax]
-    if vcav and s > 0.0:
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            for num, den in _vcavity_kinks(th, mu, s):
-                cv = np.nan_to_num(num / den, nan=2.0, posinf=2.0, neginf=-2.0)
-                cuts.append(np.clip(np.arccos(np.clip(cv, -1.0, 1.0)), 0.0, pmax))
-    cuts = np.sort(np.stack(cuts, 1), 1)
-    lo, hi = cuts[:, :-1], cuts[:, 1:]
-    xg, wg = _gauss(n_phi)
-    half = 0.5 * (hi - lo)
-    phi = ((0.5 * (hi + lo))[..., None] + half[..., None] * xg).reshape(len(th), -1)
-    w = (2.0 * (wt * st)[:, None, None] * half[..., None] * wg).reshape(len(th), -1)
-    stb = st[:, None]
-    h = np.stack([stb * np.cos(phi), stb * np.sin(phi), np.broadcast_to(ct[:, None], phi.shape)], -1)
-    w = w.reshape(-1)
-    k = w > 0
-    return h.reshape(-1, 3)[k], w[k]
-
-
 def albedo_quadrature(ndf: str, alpha: float, masking: str, mu, *, n_phi: int = N_PHI, n_theta: int = 32,
                       refine: float = 1.0) -> np.ndarray:
     """E(mu) = int f(wo, wi) cos(theta_i) dwi of the conductor with F = 1 (float64), by
-    :func:`albedo_rule` applied to ``wpt.bsdf.make(...).eval`` (the renderer's own BRDF in float64).
-    alpha below the renderer's delta threshold is a mirror: E = 1."""
+    :func:`wpt.core.quadrature.reflect_h_grid` (``n_phi``, ``n_theta`` and ``refine`` are its
+    arguments; with the V-cavity masking's kinks on cell boundaries) applied to
+    ``wpt.bsdf.make(...).eval`` (the renderer's own BRDF in float64). alpha below the renderer's
+    delta threshold is a mirror: E = 1."""
     mu = np.atleast_1d(np.asarray(mu, dtype=np.float64))
     if alpha < DELTA_ALPHA:
         return np.ones_like(mu)
     from wpt import bsdf
     b = bsdf.make("conductor", ndf=ndf, alpha=float(alpha), masking=masking, fresnel="one", precision="float64")
     wos, wis, ws, idx = [], [], [], []
-    for i, m in enumerate(mu):
-        h, w = albedo_rule(m, alpha, masking, n_phi=n_phi, n_theta=n_theta, refine=refine)
+    for i, m in enumerate(np.clip(mu, 0.0, 1.0)):
+        h, w = reflect_h_grid(math.acos(m), alpha, n_phi, n_theta=n_theta, masking=masking, refine=refine)
         wo = np.array([math.sqrt(max(0.0, 1.0 - m * m)), 0.0, m])
         do = h @ wo
         wos.append(np.broadcast_to(wo, h.shape))
@@ -332,29 +217,13 @@ class Reference:
     info: dict = field(default_factory=dict)
 
 
-def subpixel_rays(camera, rows: np.ndarray, cols: np.ndarray, offsets: np.ndarray):
-    """Unit ray directions (N, K, 3) through pixels (rows[i], cols[i]) at the fractional
-    positions ``offsets`` (K, 2) = (dx, dy) inside the pixel, and the origin: the convention of
-    :func:`wpt.scene.camera.camera_rays` (and of the renderer)."""
-    from wpt.scene.camera import camera_basis
-
-    o, f, r, u, th = camera_basis(camera)
-    w, h = camera.width, camera.height
-    x = cols[:, None] + offsets[None, :, 0]
-    y = rows[:, None] + offsets[None, :, 1]
-    sx = (2 * x / w - 1) * th
-    sy = (1 - 2 * y / h) * th * h / w
-    d = f + sx[..., None] * r + sy[..., None] * u
-    return d / np.linalg.norm(d, axis=-1, keepdims=True), o
-
-
 @functools.lru_cache(maxsize=8)
 def pixel_rule(sub: int = SUBPIXEL) -> tuple[np.ndarray, np.ndarray]:
     """The fixed sub x sub rule over a pixel's area: Gauss-Legendre nodes in x and y
     (offsets (sub^2, 2) in [0, 1)^2, weights summing to 1). E(mu_o(x, y)) is smooth inside an
     interior pixel, and the product rule integrates it to ~1e-7 at sub = 8 where the midpoint
     grid of the same size errs by ~2e-4 next to the silhouette (mu ~ sqrt(distance))."""
-    x, w = np.polynomial.legendre.leggauss(sub)
+    x, w = gauss_legendre(sub)
     x, w = 0.5 * (x + 1.0), 0.5 * w
     gx, gy = np.meshgrid(x, x, indexing="xy")
     wx, wy = np.meshgrid(w, w, indexing="xy")
@@ -362,8 +231,6 @@ def pixel_rule(sub: int = SUBPIXEL) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _hit(o, d, center, radius):
-    from wpt.scene.camera import ray_sphere
-
     return ray_sphere(o, d, center, radius)
 
 
@@ -721,7 +588,7 @@ def self_reference(scene: SceneSpec, n: int, *, seed: int, out, threads: int, de
             if log:
                 log(f"reference: reusing {path}")
             return image_reference(scene, img, "self", dict(info, reused=True))
-    from wpt.cli import image_metadata
+    from wpt.io.outputs import image_metadata
     from wpt.render.renderer import Renderer
 
     if log:
@@ -836,15 +703,11 @@ def run_study(*, ndfs, runs, skipped, roughness, masking, seed, steps, resolutio
 
 
 def output_stem(report: dict, with_samplers: bool = False) -> str:
-    from wpt.cli import roughness_tag
-    from wpt.core.ndf import NDFS
-    from wpt.scene import MASKING_ABBREV
-
     ndfs = report["ndfs"]
     parts = ["converge", "all" if list(ndfs) == list(NDFS) else "+".join(ndfs), roughness_tag(report["roughness"])]
     if with_samplers:
         parts.append("+".join(report["samplers"]))
-    parts.append(MASKING_ABBREV.get(report["masking"], report["masking"]))
+    parts.append(MASKINGS.get(report["masking"], report["masking"]))
     kind = report["reference_kind"]
     if kind == "furnace":
         parts.append("furnace")

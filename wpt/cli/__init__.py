@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import atexit
-import hashlib
 import os
 import sys
 import time
@@ -18,6 +17,7 @@ from pathlib import Path
 
 from wpt import __version__
 from wpt.errors import WptError
+from wpt.io.outputs import image_metadata, output_stem, unique
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
@@ -164,95 +164,6 @@ def parse_ndfs(text: str) -> list[str]:
     return ndfs
 
 
-def _is_regular(values: Sequence[float]) -> bool:
-    if len(values) < 2:
-        return True
-    step = values[1] - values[0]
-    return step > 0 and all(abs((values[i + 1] - values[i]) - step) <= 1e-9 for i in range(len(values) - 1))
-
-
-def roughness_tag(values: Sequence[float]) -> str:
-    """``r0.1-0.9x9`` for evenly spaced values, ``r0.1_0.3_0.4`` for up to 5 others, else
-    ``rA-BxN-<hash>``."""
-    if len(values) == 1:
-        return f"r{values[0]!r}"
-    if _is_regular(values):
-        return f"r{values[0]!r}-{values[-1]!r}x{len(values)}"
-    if len(values) <= 5:
-        return "r" + "_".join(repr(v) for v in values)
-    digest = hashlib.sha1(",".join(repr(v) for v in values).encode()).hexdigest()[:6]
-    return f"r{values[0]!r}-{values[-1]!r}x{len(values)}-{digest}"
-
-
-def _unique(items) -> list:
-    out = []
-    for x in items:
-        if x not in out:
-            out.append(x)
-    return out
-
-
-def output_stem(scene, resolution: tuple[int, int] | None) -> str:
-    """A file name (without extension) that says what the image holds."""
-    from wpt.scene import MASKING_ABBREV
-
-    micro = [m for m in scene.materials if m.kind != "diffuse"]
-    if scene.ladder is not None:
-        from wpt.scene import ladder_row_materials
-
-        row_mats = _unique(ladder_row_materials(scene))
-        parts = [scene.name, scene.ladder.ndf, roughness_tag(scene.ladder.roughness), "-".join(row_mats)]
-    else:
-        parts = [scene.name]
-        if micro:
-            parts.append("+".join(_unique(m.ndf for m in micro)))
-    if micro:
-        parts.append("+".join(_unique(m.sampler for m in micro)))
-        parts.append("+".join(_unique(MASKING_ABBREV.get(m.masking, m.masking) for m in micro)))
-    parts += [f"{scene.spp}spp", f"s{scene.seed}"]
-    if resolution is not None:
-        parts.append(f"{resolution[0]}x{resolution[1]}")
-    return "_".join(parts)
-
-
-def image_metadata(scene, *, scene_label: str, material: str, render_seconds: float,
-                   compile_seconds: float, threads: int, device: str, command: str) -> dict:
-    from wpt.scene import spec_digest
-
-    micro = [m for m in scene.materials if m.kind != "diffuse"]
-    if scene.ladder is not None:
-        ndf = scene.ladder.ndf
-        roughness = scene.ladder.roughness
-        alpha = scene.ladder.alpha
-        rows = ",".join(scene.ladder.rows)
-    else:
-        ndf = ",".join(_unique(m.ndf for m in micro))
-        roughness = tuple(m.roughness for m in micro)
-        alpha = tuple(m.alpha for m in micro)
-        rows = "none"  # OpenImageIO drops empty strings
-    return {
-        "wpt:version": __version__,
-        "wpt:ndf": ndf,
-        "wpt:roughness": ",".join(repr(float(v)) for v in roughness),
-        "wpt:alpha": ",".join(repr(float(v)) for v in alpha),
-        "wpt:sampler": ",".join(_unique(m.sampler for m in micro)),
-        "wpt:masking": ",".join(_unique(m.masking for m in micro)),
-        "wpt:spp": int(scene.spp),
-        "wpt:seed": int(scene.seed),
-        "wpt:max_depth": int(scene.max_depth),
-        "wpt:rr_depth": int(scene.rr_depth),
-        "wpt:render_seconds": repr(float(render_seconds)),
-        "wpt:compile_seconds": repr(float(compile_seconds)),
-        "wpt:threads": int(threads),
-        "wpt:device": device,
-        "wpt:scene": scene_label,
-        "wpt:material": material,
-        "wpt:rows": rows,
-        "wpt:scene_digest": spec_digest(scene),
-        "wpt:command": command,
-    }
-
-
 def check_out_dir(out: Path) -> None:
     """Create ``out`` and prove it is writable by writing and deleting a probe file."""
     try:
@@ -359,7 +270,7 @@ def _plan(args) -> tuple[list, dict]:
             ))
     first = scenes[0]
     if first.ladder is not None:
-        material = ",".join(_unique(sc.ladder_row_materials(first)))
+        material = ",".join(unique(sc.ladder_row_materials(first)))
     else:
         material = ",".join(m.name for m in first.materials)
     if resolution is not None:

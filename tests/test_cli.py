@@ -86,10 +86,10 @@ def test_documented_flags():
 
 
 def test_help_lists_registry_names():
-    from wpt.core import bsdf, ndf
-    assert cli.NDF_NAMES_HELP == ", ".join(ndf.NDFS)
-    assert cli.SAMPLER_NAMES_HELP == ", ".join(ndf.SAMPLERS)
-    assert cli.MASKING_NAMES_HELP == ", ".join(bsdf.MASKINGS)
+    from wpt import names
+    assert cli.NDF_NAMES_HELP == ", ".join(names.NDFS)
+    assert cli.SAMPLER_NAMES_HELP == ", ".join(names.SAMPLERS)
+    assert cli.MASKING_NAMES_HELP == ", ".join(names.MASKINGS)
     assert cli.MATERIAL_NAMES_HELP == ", ".join(sc.LADDER_MATERIALS)
 
 
@@ -291,13 +291,13 @@ def test_default_threads_is_cpu_count(tmp_path, capsys, fake_render):
 
 
 def test_ndf_all(tmp_path, capsys, fake_render):
-    from wpt.core import ndf
+    from wpt import names
     rc, out, _ = run(["render", "--ndf", "all", *TINY_ARGS, "--out", str(tmp_path)], capsys)
     assert rc == 0
-    assert [c["scene"].ladder.ndf for c in fake_render] == list(ndf.NDFS)
-    assert [c["scene"].materials[0].sampler for c in fake_render] == [ndf.default_sampler(n) for n in ndf.NDFS]
+    assert [c["scene"].ladder.ndf for c in fake_render] == list(names.NDFS)
+    assert [c["scene"].materials[0].sampler for c in fake_render] == [names.default_sampler(n) for n in names.NDFS]
     paths = out.splitlines()
-    assert len(paths) == 2 * len(ndf.NDFS) + 2 == len(set(paths))  # + the contact sheet (wpt.analysis.sheet)
+    assert len(paths) == 2 * len(names.NDFS) + 2 == len(set(paths))  # + the contact sheet (wpt.analysis.sheet)
     assert Path(paths[-2]).name.startswith("sheet_ladder_all_")
     assert all(Path(p).exists() for p in paths)
 

@@ -377,9 +377,9 @@ def test_float32_quarter_cos_sin_is_accurate():
     wp.launch(_cos_sin_kernel, dim=len(a), inputs=[wp.array(a), c, s])
     c, s = c.numpy().astype(np.float64), s.numpy().astype(np.float64)
     a64 = a.astype(np.float64)
-    for got, ref in ((c, np.cos(a64)), (s, np.sin(a64))):
-        ulp = np.spacing(np.abs(ref).astype(np.float32)).astype(np.float64)
-        assert np.max(np.abs(got - ref) / ulp) <= 2.0
+    for got, exact in ((c, np.cos(a64)), (s, np.sin(a64))):
+        ulp = np.spacing(np.abs(exact).astype(np.float32)).astype(np.float64)
+        assert np.max(np.abs(got - exact) / ulp) <= 2.0
     n = len(pos)
     assert np.array_equal(s[:n][::-1], -s[n:2 * n]) and np.array_equal(c[:n][::-1], c[n:2 * n])
 

@@ -359,7 +359,6 @@ def run_ndf(op, name, alpha, a=None, b=None, u=None, sampler="dcos", precision="
 
     from wpt import _warp
     from wpt.core import runner as api
-    from wpt.core import tables
     from wpt.core.ndf import NDFS, table_row
     from wpt.names import SAMPLERS
 

@@ -80,7 +80,6 @@ def plan(args) -> dict:
     from wpt import scene as sc
     from wpt.analysis import converge as cv
     from wpt.cli import check_device, check_out_dir, parse_ndfs, parse_resolution
-    from wpt.core import ndf as ndf_mod
 
     a, b = cv.parse_spp_range(args.spp)
     roughness = sc.parse_roughness(args.roughness)

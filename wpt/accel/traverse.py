@@ -496,6 +496,70 @@ def _leaves_convex(acc: Accel, j: int, ol: wp.vec3, d: wp.vec3):
     return False
 
 
+@wp.func(inline=True)
+def _leaf_hits(acc: Accel, r: Ray, ol: wp.vec3, first: int, count: int, inst: int, any_hit: bool, best_t: float,
+               best_inst: int, best_slot: int, best_u: float, best_v: float):
+    """The nearest hit among the leaf's triangle slots ``first .. first + count - 1`` of instance
+    ``inst`` (origin ``ol`` in its space) closer than ``best_t``: (found one, the best hit so far);
+    an any-hit query stops at the first."""
+    found = bool(False)
+    for k in range(count):
+        s = first + k
+        tr = tris_of(acc)[s]
+        h, t, u, v = _tri(r, ol, tr.a, tr.b, tr.c)
+        if h and t >= 0.0 and t < best_t:
+            best_t = t
+            best_inst = inst
+            best_slot = s
+            best_u = u
+            best_v = v
+            found = True
+            if any_hit:
+                break
+    return found, best_t, best_inst, best_slot, best_u, best_v
+
+
+_ENTRY_WALK = wp.constant(0)  # traverse the instance's BVH
+_ENTRY_SETTLED = wp.constant(1)  # the ray misses the instance, or its surface walk settled the hit
+_ENTRY_ANY_HIT = wp.constant(2)  # an any-hit query: the ray crosses a closed surface
+
+
+@wp.func(inline=True)
+def _instance_entry(acc: Accel, j: int, r: Ray, ol: wp.vec3, d: wp.vec3, any_hit: bool, best_t: float,
+                    best_inst: int, best_slot: int, best_u: float, best_v: float):
+    """What a ray does with instance ``j`` (origin ``ol`` in its space) when its marker comes up:
+    skip it (it misses the outer ball, or leaves a convex mesh), settle it by a surface walk from
+    where it meets the inner ball, or walk its BVH (bounded by the inner ball's entry distance
+    where it crosses it). Returns (action, the best hit so far)."""
+    ball = BALL_WALK
+    t_in = float(BIG)
+    if insts_of(acc)[j].r_in > 0.0:
+        ball, t_in = _ball_test(ol, d, insts_of(acc)[j].ball, insts_of(acc)[j].r_in, best_t)
+    if ball == BALL_MISS:
+        return _ENTRY_SETTLED, best_t, best_inst, best_slot, best_u, best_v
+    if ball == BALL_CROSSES:
+        if any_hit:
+            return _ENTRY_ANY_HIT, best_t, best_inst, best_slot, best_u, best_v
+        if insts_of(acc)[j].cmap0 >= 0:
+            # find the entry by walking the surface from near where the ray meets the inner ball
+            res, tw, sw, uw, vw = _surface_walk(acc, r, ol, _walk_start(acc, j, ol + d * t_in),
+                                                insts_of(acc)[j].convex == CONVEX_OUT, best_t)
+            if res == WALK_HIT:
+                best_t = tw
+                best_inst = j
+                best_slot = sw
+                best_u = uw
+                best_v = vw
+            if res != WALK_GIVE_UP:
+                return _ENTRY_SETTLED, best_t, best_inst, best_slot, best_u, best_v
+        # the nearest hit is this instance's, before t_in: nothing farther counts
+        best_t = wp.min(best_t, t_in)
+    elif insts_of(acc)[j].cmap0 >= 0:
+        if _leaves_convex(acc, j, ol, d):
+            return _ENTRY_SETTLED, best_t, best_inst, best_slot, best_u, best_v
+    return _ENTRY_WALK, best_t, best_inst, best_slot, best_u, best_v
+
+
 @wp.func
 def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: int):
     """Traverse the top-level BVH over instance boxes and each instance's BVH (except instance
@@ -551,19 +615,10 @@ def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: 
                         stt[sp] = ENTER
                         sp += 1
             else:
-                first = tri0 + (code >> 3)
-                for k in range(code & 7):
-                    s = first + k
-                    tr = tris_of(acc)[s]
-                    h, t, u, v = _tri(r, ol, tr.a, tr.b, tr.c)
-                    if h and t >= 0.0 and t < best_t:
-                        best_t = t
-                        best_inst = inst
-                        best_slot = s
-                        best_u = u
-                        best_v = v
-                        if any_hit:
-                            return True, best_t, best_inst, best_slot, best_u, best_v
+                h, best_t, best_inst, best_slot, best_u, best_v = _leaf_hits(
+                    acc, r, ol, tri0 + (code >> 3), code & 7, inst, any_hit, best_t, best_inst, best_slot, best_u, best_v)
+                if h and any_hit:
+                    return True, best_t, best_inst, best_slot, best_u, best_v
         # pop the next entry that may still hold a closer hit; leave an instance when its
         # entries are used up, enter one when its marker comes up
         found = bool(False)
@@ -577,36 +632,13 @@ def _walk(acc: Accel, o: wp.vec3, d: wp.vec3, tmax: float, any_hit: bool, skip: 
             if stt[sp] == ENTER:
                 j = st[sp]
                 ol = o - insts_of(acc)[j].offset
-                ball = BALL_WALK
-                t_in = float(BIG)
-                if insts_of(acc)[j].r_in > 0.0:
-                    ball, t_in = _ball_test(ol, d, insts_of(acc)[j].ball, insts_of(acc)[j].r_in, best_t)
-                if ball == BALL_MISS:
+                action, best_t, best_inst, best_slot, best_u, best_v = _instance_entry(
+                    acc, j, r, ol, d, any_hit, best_t, best_inst, best_slot, best_u, best_v)
+                if action == _ENTRY_ANY_HIT:
+                    return True, best_t, j, int(-1), 0.0, 0.0
+                if action == _ENTRY_SETTLED:
                     ol = o
                     continue
-                if ball == BALL_CROSSES:
-                    if any_hit:
-                        return True, best_t, j, int(-1), 0.0, 0.0
-                    if insts_of(acc)[j].cmap0 >= 0:
-                        # find the entry by walking the surface from near where the ray meets
-                        # the inner ball
-                        res, tw, sw, uw, vw = _surface_walk(acc, r, ol, _walk_start(acc, j, ol + d * t_in),
-                                                            insts_of(acc)[j].convex == CONVEX_OUT, best_t)
-                        if res == WALK_HIT:
-                            best_t = tw
-                            best_inst = j
-                            best_slot = sw
-                            best_u = uw
-                            best_v = vw
-                        if res != WALK_GIVE_UP:
-                            ol = o
-                            continue
-                    # the nearest hit is this instance's, before t_in: nothing farther counts
-                    best_t = wp.min(best_t, t_in)
-                elif insts_of(acc)[j].cmap0 >= 0:
-                    if _leaves_convex(acc, j, ol, d):
-                        ol = o
-                        continue
                 inst = j
                 node0 = insts_of(acc)[inst].node0
                 tri0 = insts_of(acc)[inst].tri0
@@ -823,6 +855,167 @@ def _packet_tri(tr: Tri, ol: wp.vec3, kx: int, ky: int, kz: int, sx8: _vecp, sy8
     return best, b_inst, b_slot, b_u, b_v
 
 
+@wp.func(inline=True)
+def _packet_shear(r0: Ray, dx: _vecp, dy: _vecp, dz: _vecp):
+    """Every lane's make_ray shear constants, the divisions done on all lanes at once, and whether
+    the lanes share lane 0's axes (the same longest axis, of the same sign): then the lanes'
+    triangle tests are the single rays'."""
+    dkx = wp.where(r0.kx == 0, dx, wp.where(r0.kx == 1, dy, dz))
+    dky = wp.where(r0.ky == 0, dx, wp.where(r0.ky == 1, dy, dz))
+    dkz = wp.where(r0.kz == 0, dx, wp.where(r0.kz == 1, dy, dz))
+    sx8 = wp.cw_div(dkx, dkz)
+    sy8 = wp.cw_div(dky, dkz)
+    sz8 = wp.cw_div(_vecp(1.0), dkz)
+    coherent = bool(True)
+    for k in range(wp.static(PACKET)):
+        if _longest_axis(wp.vec3(dx[k], dy[k], dz[k])) != r0.kz or (dkz[k] < 0.0) != (dkz[0] < 0.0):
+            coherent = False
+    return sx8, sy8, sz8, coherent
+
+
+@wp.func(inline=True)
+def _packet_list_hits(acc: Accel, o: wp.vec3, cand: wp.uint64, first: int, count: int, r0: Ray, sx8: _vecp,
+                      sy8: _vecp, sz8: _vecp, n: int, best: _vecp, b_inst: _vecpi, b_slot: _vecpi, b_u: _vecp,
+                      b_v: _vecp):
+    """The lanes' nearest hits among the triangles ``first .. first + count - 1`` of the
+    :class:`Cand` list at ``cand`` (a pixel's list, :mod:`wpt.accel.pixel_lists`)."""
+    lst = wp.array(ptr=cand, shape=(first + count,), dtype=Cand)
+    for c in range(first, first + count):
+        j = lst[c].inst
+        s = lst[c].slot
+        best, b_inst, b_slot, b_u, b_v = _packet_tri(tris_of(acc)[s], o - insts_of(acc)[j].offset, r0.kx, r0.ky, r0.kz,
+                                                     sx8, sy8, sz8, n, j, s, best, b_inst, b_slot, b_u, b_v)
+    return best, b_inst, b_slot, b_u, b_v
+
+
+@wp.func(inline=True)
+def _packet_enter(acc: Accel, j: int, o: wp.vec3, ol: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, n: int, r0: Ray,
+                  ix8: _vecp, iy8: _vecp, iz8: _vecp, sx8: _vecp, sy8: _vecp, sz8: _vecp, best: _vecp,
+                  b_inst: _vecpi, b_slot: _vecpi, b_u: _vecp, b_v: _vecp):
+    """Whether the packet must enter instance ``j`` (origin ``ol`` in its space): a lane may hit
+    it and its surface walk (as in :func:`_walk`) did not settle that lane; the lanes' hits, with
+    those the walks found."""
+    c0 = insts_of(acc)[j].cmap0
+    enter = insts_of(acc)[j].r_in <= 0.0  # no inner ball: no ball test
+    s_prev = int(-1)  # the last lane's entry triangle: the next lane's start
+    for k in range(wp.where(enter, 0, n)):
+        dk = wp.vec3(dx[k], dy[k], dz[k])
+        ball, t_in = _ball_test(ol, dk, insts_of(acc)[j].ball, insts_of(acc)[j].r_in, best[k])
+        if ball == BALL_MISS:
+            continue
+        if ball == BALL_CROSSES and c0 >= 0:
+            s0 = s_prev
+            if s0 < 0:
+                s0 = _walk_start(acc, j, ol + dk * t_in)
+            rk = Ray(o, dk, wp.vec3(ix8[k], iy8[k], iz8[k]), r0.kx, r0.ky, r0.kz, sx8[k], sy8[k], sz8[k])
+            res, tw, sw, uw, vw = _surface_walk(acc, rk, ol, s0, insts_of(acc)[j].convex == CONVEX_OUT, best[k])
+            if res == WALK_HIT:
+                best[k] = tw
+                b_inst[k] = j
+                b_slot[k] = sw
+                b_u[k] = uw
+                b_v[k] = vw
+                s_prev = sw
+            if res != WALK_GIVE_UP:
+                continue
+        enter = True
+    return enter, best, b_inst, b_slot, b_u, b_v
+
+
+@wp.func(inline=True)
+def _lanes_max(x: _vecp):
+    worst = float(-1.0)
+    for k in range(wp.static(PACKET)):
+        worst = wp.max(worst, x[k])
+    return worst
+
+
+@wp.func(inline=True)
+def _packet_walk(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, n: int, r0: Ray, ix8: _vecp, iy8: _vecp,
+                 iz8: _vecp, imin: wp.vec3, imax: wp.vec3, sx8: _vecp, sy8: _vecp, sz8: _vecp, best: _vecp,
+                 b_inst: _vecpi, b_slot: _vecpi, b_u: _vecp, b_v: _vecp):
+    """The coherent packet's walk of the two-level BVH, nearest child first on one stack (as
+    :func:`_walk`), with a box test that bounds all its rays (:func:`_box4_interval`): the lanes'
+    nearest hits."""
+    pos = wp.vec3i(wp.where(r0.inv[0] >= 0.0, 1, 0), wp.where(r0.inv[1] >= 0.0, 1, 0), wp.where(r0.inv[2] >= 0.0, 1, 0))
+    st = _stack_i()
+    stt = _stack_f()
+    sp = int(0)
+    ref = int(0)
+    level_sp = int(-1)  # stack depth below the current instance's entries
+    inst = int(-1)  # the instance being walked; -1: the top level
+    node0 = acc.tlas_node0
+    ol = o
+    worst = float(BIG)  # the farthest current hit over the lanes
+    while True:
+        if ref >= 0:
+            ni = node0 + ref
+            tn, tf = _box4_interval(nodes_of(acc), ni, ol, pos, imin, imax, worst)
+            base = sp
+            for c in range(4):
+                if tn[c] <= tf[c]:
+                    t = tn[c]
+                    j = sp
+                    while j > base and stt[j - 1] < t:
+                        st[j] = st[j - 1]
+                        stt[j] = stt[j - 1]
+                        j -= 1
+                    st[j] = nodes_of(acc)[ni].child[c]
+                    stt[j] = t
+                    sp += 1
+            if sp > base:
+                sp -= 1
+                ref = st[sp]
+                continue
+        else:
+            code = -1 - ref
+            if inst < 0:
+                # a top-level leaf: its instances go on the stack, marked ENTER in the
+                # distance's place, and are entered when popped (as in _walk)
+                first = code >> 3
+                for q in range(code & 7):
+                    st[sp] = first + q
+                    stt[sp] = ENTER
+                    sp += 1
+            else:
+                first = insts_of(acc)[inst].tri0 + (code >> 3)
+                for q in range(code & 7):
+                    s = first + q
+                    best, b_inst, b_slot, b_u, b_v = _packet_tri(tris_of(acc)[s], ol, r0.kx, r0.ky, r0.kz, sx8, sy8,
+                                                                 sz8, n, inst, s, best, b_inst, b_slot, b_u, b_v)
+                worst = _lanes_max(best)
+        # pop: leave an instance when its entries are used up; enter marked instances
+        found = bool(False)
+        while sp > 0:
+            if inst >= 0 and sp == level_sp:
+                inst = -1
+                node0 = acc.tlas_node0
+                ol = o
+            sp -= 1
+            if stt[sp] == ENTER:
+                j = st[sp]
+                ol = o - insts_of(acc)[j].offset
+                enter, best, b_inst, b_slot, b_u, b_v = _packet_enter(acc, j, o, ol, dx, dy, dz, n, r0, ix8, iy8, iz8,
+                                                                      sx8, sy8, sz8, best, b_inst, b_slot, b_u, b_v)
+                worst = _lanes_max(best)
+                if not enter:
+                    ol = o
+                    continue
+                inst = j
+                node0 = insts_of(acc)[inst].node0
+                level_sp = sp
+                ref = insts_of(acc)[inst].root
+                found = True
+                break
+            if stt[sp] <= worst:
+                ref = st[sp]
+                found = True
+                break
+        if not found:
+            break
+    return best, b_inst, b_slot, b_u, b_v
+
+
 @wp.func(inline=False)
 def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, n: int, cand: wp.uint64, first: int,
                        count: int):
@@ -848,24 +1041,8 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
             dx[k] = dx[0]
             dy[k] = dy[0]
             dz[k] = dz[0]
-    # every lane's make_ray, with the divisions done on all lanes at once: the lanes share
-    # lane 0's axes (else the packet is not coherent)
     r0 = make_ray(o, wp.vec3(dx[0], dy[0], dz[0]))
-    kx = r0.kx
-    ky = r0.ky
-    kz = r0.kz
-    dkx = wp.where(kx == 0, dx, wp.where(kx == 1, dy, dz))
-    dky = wp.where(ky == 0, dx, wp.where(ky == 1, dy, dz))
-    dkz = wp.where(kz == 0, dx, wp.where(kz == 1, dy, dz))
-    sx8 = wp.cw_div(dkx, dkz)
-    sy8 = wp.cw_div(dky, dkz)
-    sz8 = wp.cw_div(_vecp(1.0), dkz)
-    # the lanes' triangle tests are the single rays' if they share lane 0's axes: the same
-    # longest axis, of the same sign
-    coherent = bool(True)
-    for k in range(wp.static(PACKET)):
-        if _longest_axis(wp.vec3(dx[k], dy[k], dz[k])) != kz or (dkz[k] < 0.0) != (dkz[0] < 0.0):
-            coherent = False
+    sx8, sy8, sz8, coherent = _packet_shear(r0, dx, dy, dz)
     best = _vecp()
     for k in range(wp.static(PACKET)):
         best[k] = wp.where(k < n, BIG, -1.0)
@@ -890,122 +1067,12 @@ def closest_hit_packet(acc: Accel, o: wp.vec3, dx: _vecp, dy: _vecp, dz: _vecp, 
         for a in range(3):
             if (imin[a] < 0.0) != (imax[a] < 0.0):
                 coherent = False
-    pos = wp.vec3i(wp.where(r0.inv[0] >= 0.0, 1, 0), wp.where(r0.inv[1] >= 0.0, 1, 0), wp.where(r0.inv[2] >= 0.0, 1, 0))
     if coherent and count >= 0:
-        lst = wp.array(ptr=cand, shape=(first + count,), dtype=Cand)
-        for c in range(first, first + count):
-            j = lst[c].inst
-            s = lst[c].slot
-            best, b_inst, b_slot, b_u, b_v = _packet_tri(tris_of(acc)[s], o - insts_of(acc)[j].offset, kx, ky, kz, sx8,
-                                                         sy8, sz8, n, j, s, best, b_inst, b_slot, b_u, b_v)
+        best, b_inst, b_slot, b_u, b_v = _packet_list_hits(acc, o, cand, first, count, r0, sx8, sy8, sz8, n, best,
+                                                           b_inst, b_slot, b_u, b_v)
     elif coherent:
-        kx = r0.kx
-        ky = r0.ky
-        kz = r0.kz
-        st = _stack_i()
-        stt = _stack_f()
-        sp = int(0)
-        ref = int(0)
-        level_sp = int(-1)  # stack depth below the current instance's entries
-        inst = int(-1)  # the instance being walked; -1: the top level
-        node0 = acc.tlas_node0
-        ol = o
-        worst = float(BIG)  # the farthest current hit over the lanes
-        while True:
-            if ref >= 0:
-                ni = node0 + ref
-                tn, tf = _box4_interval(nodes_of(acc), ni, ol, pos, imin, imax, worst)
-                base = sp
-                for c in range(4):
-                    if tn[c] <= tf[c]:
-                        t = tn[c]
-                        j = sp
-                        while j > base and stt[j - 1] < t:
-                            st[j] = st[j - 1]
-                            stt[j] = stt[j - 1]
-                            j -= 1
-                        st[j] = nodes_of(acc)[ni].child[c]
-                        stt[j] = t
-                        sp += 1
-                if sp > base:
-                    sp -= 1
-                    ref = st[sp]
-                    continue
-            else:
-                code = -1 - ref
-                if inst < 0:
-                    # a top-level leaf: its instances go on the stack, marked ENTER in
-                    # the distance's place, and are entered when popped (as in _walk)
-                    first = code >> 3
-                    for q in range(code & 7):
-                        st[sp] = first + q
-                        stt[sp] = ENTER
-                        sp += 1
-                else:
-                    first = insts_of(acc)[inst].tri0 + (code >> 3)
-                    for q in range(code & 7):
-                        s = first + q
-                        best, b_inst, b_slot, b_u, b_v = _packet_tri(tris_of(acc)[s], ol, kx, ky, kz, sx8, sy8, sz8, n, inst, s,
-                                                                    best, b_inst, b_slot, b_u, b_v)
-                    worst = float(-1.0)
-                    for k in range(wp.static(PACKET)):
-                        worst = wp.max(worst, best[k])
-            # pop: leave an instance when its entries are used up; enter marked instances
-            found = bool(False)
-            while sp > 0:
-                if inst >= 0 and sp == level_sp:
-                    inst = -1
-                    node0 = acc.tlas_node0
-                    ol = o
-                sp -= 1
-                if stt[sp] == ENTER:
-                    j = st[sp]
-                    ol = o - insts_of(acc)[j].offset
-                    # enter if a lane may hit the instance and its surface walk (as in _walk)
-                    # did not settle it
-                    c0 = insts_of(acc)[j].cmap0
-                    enter = insts_of(acc)[j].r_in <= 0.0  # no inner ball: no ball test
-                    s_prev = int(-1)  # the last lane's entry triangle: the next lane's start
-                    for k in range(wp.where(enter, 0, n)):
-                        dk = wp.vec3(dx[k], dy[k], dz[k])
-                        ball, t_in = _ball_test(ol, dk, insts_of(acc)[j].ball, insts_of(acc)[j].r_in, best[k])
-                        if ball == BALL_MISS:
-                            continue
-                        if ball == BALL_CROSSES and c0 >= 0:
-                            s0 = s_prev
-                            if s0 < 0:
-                                s0 = _walk_start(acc, j, ol + dk * t_in)
-                            rk = Ray(o, dk, wp.vec3(ix8[k], iy8[k], iz8[k]), kx, ky, kz, sx8[k], sy8[k], sz8[k])
-                            res, tw, sw, uw, vw = _surface_walk(acc, rk, ol, s0,
-                                                                insts_of(acc)[j].convex == CONVEX_OUT, best[k])
-                            if res == WALK_HIT:
-                                best[k] = tw
-                                b_inst[k] = j
-                                b_slot[k] = sw
-                                b_u[k] = uw
-                                b_v[k] = vw
-                                s_prev = sw
-                            if res != WALK_GIVE_UP:
-                                continue
-                        enter = True
-                    worst = float(-1.0)
-                    for k in range(wp.static(PACKET)):
-                        worst = wp.max(worst, best[k])
-                    if not enter:
-                        ol = o
-                        continue
-                    inst = j
-                    node0 = insts_of(acc)[inst].node0
-                    level_sp = sp
-                    ref = insts_of(acc)[inst].root
-                    found = True
-                    break
-                if stt[sp] <= worst:
-                    ref = st[sp]
-                    found = True
-                    break
-            if not found:
-                break
+        best, b_inst, b_slot, b_u, b_v = _packet_walk(acc, o, dx, dy, dz, n, r0, ix8, iy8, iz8, imin, imax, sx8, sy8,
+                                                      sz8, best, b_inst, b_slot, b_u, b_v)
     t_out = _vecp()
     for k in range(wp.static(PACKET)):
         t_out[k] = wp.where(coherent, wp.where(b_slot[k] >= 0, best[k], -1.0), NOT_TRACED)

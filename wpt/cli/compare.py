@@ -91,7 +91,7 @@ def _explicit_layout(args):
     """(layout or None, given): from --ladder/--rows; given is False without --ladder."""
     from wpt import scene as sc
     from wpt.analysis.compare import LadderLayout
-    from wpt.cli import parse_list
+    from wpt.cli.flags import parse_list
 
     if args.ladder is None:
         if args.rows is not None:

@@ -19,7 +19,7 @@ DEFAULT_SAMPLERS = "vndf,dcos,cosine,uniform"
 
 
 def add_parser(subparsers, formatter_class) -> None:
-    from wpt.cli import MASKING_NAMES_HELP, NDF_NAMES_HELP, SAMPLER_NAMES_HELP
+    from wpt.cli.flags import MASKING_NAMES_HELP, NDF_NAMES_HELP, SAMPLER_NAMES_HELP
 
     p = subparsers.add_parser(
         NAME,
@@ -70,7 +70,7 @@ def add_parser(subparsers, formatter_class) -> None:
 
 
 def _parse_list(text: str, what: str) -> list[str]:
-    from wpt.cli import parse_list
+    from wpt.cli.flags import parse_list
 
     return parse_list(text, what)
 
@@ -79,7 +79,7 @@ def plan(args) -> dict:
     """Validate every flag; returns what to run. Creates the output folder (last)."""
     from wpt import scene as sc
     from wpt.analysis import converge as cv
-    from wpt.cli import check_device, check_out_dir, parse_ndfs, parse_resolution
+    from wpt.cli.flags import check_device, check_out_dir, parse_ndfs, parse_resolution
 
     a, b = cv.parse_spp_range(args.spp)
     roughness = sc.parse_roughness(args.roughness)
@@ -136,7 +136,7 @@ def run(args) -> int:
         raise WptError(f"matplotlib is not installed, so no plot can be drawn; {cv.PLOT_HINT}")
 
     p = plan(args)
-    from wpt.cli import init_warp_quietly
+    from wpt.cli.flags import init_warp_quietly
 
     init_warp_quietly()
     report = cv.run_study(

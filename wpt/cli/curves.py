@@ -37,7 +37,7 @@ def add_parser(subparsers, formatter_class):
 
 def run(args) -> int:
     from wpt.analysis import figures
-    from wpt.cli import check_out_dir, init_warp_quietly, parse_ndfs
+    from wpt.cli.flags import check_out_dir, init_warp_quietly, parse_ndfs
     from wpt.errors import WptError
 
     roughness = figures.parse_single_roughness(args.roughness)

@@ -46,7 +46,7 @@ def add_parser(subparsers, formatter_class):
 
 def run(args) -> int:
     from wpt.analysis import figures
-    from wpt.cli import check_out_dir, init_warp_quietly
+    from wpt.cli.flags import check_out_dir, init_warp_quietly
     from wpt.errors import WptError
     from wpt.scene import check_seed
 

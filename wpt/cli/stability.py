@@ -71,7 +71,7 @@ def add_parser(subparsers, formatter_class):
 
 
 def _names(text, allowed, what):
-    from wpt.cli import parse_list
+    from wpt.cli.flags import parse_list
 
     if text.strip() == "all":
         return list(allowed)
@@ -96,7 +96,7 @@ def _floats(text, what):
 def _plan(args) -> dict:
     from pathlib import Path
 
-    from wpt.cli import check_out_dir, parse_resolution
+    from wpt.cli.flags import check_out_dir, parse_resolution
     from wpt.names import NDFS, SAMPLERS, samplers_for
     from wpt.scene import check_seed, check_spp
 
@@ -127,7 +127,7 @@ def _plan(args) -> dict:
         jump_resolution=parse_resolution(args.jump_resolution), out=Path(args.out),
     )
     if args.device == "cuda" and not args.no_render:
-        from wpt.cli import check_device
+        from wpt.cli.flags import check_device
 
         check_device("cuda")
     check_out_dir(plan["out"])
@@ -136,7 +136,7 @@ def _plan(args) -> dict:
 
 def run(args) -> int:
     plan = _plan(args)
-    from wpt.cli import init_warp_quietly
+    from wpt.cli.flags import init_warp_quietly
 
     init_warp_quietly()
     from wpt.analysis import stability as st

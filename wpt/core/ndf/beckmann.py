@@ -233,6 +233,27 @@ def visible_slope_table() -> np.ndarray:
     return 0.5 * (lo + hi)
 
 
+@wp.func(inline=True)
+def _tabulated_guess(cos_t: Any, sin_t: Any, e1: Any, tab: wp.array2d(dtype=Any), row: int):
+    """The initial slope of :func:`_visible_slopes_11`: the float64 inverse tabulated by
+    :func:`visible_slope_table`, bilinear in s = tan(theta/2) and in the logit of e1 (about 7e-4
+    from the root, so few Newton steps remain)."""
+    zero = type(e1)(0.0)
+    one = type(e1)(1.0)
+    fi = wp.clamp(sin_t / (one + cos_t), zero, one) * type(e1)(wp.static(tables.N_BV_S - 1))
+    i0 = wp.min(int(fi), wp.static(tables.N_BV_S - 2))
+    wa = fi - type(e1)(i0)
+    lg = wp.clamp(wp.log(e1 / (one - e1)), type(e1)(-BV_LMAX), type(e1)(BV_LMAX))
+    fj = (lg + type(e1)(BV_LMAX)) * type(e1)(wp.static((tables.N_BV_L - 1) / (2.0 * BV_LMAX)))
+    j0 = wp.min(int(fj), wp.static(tables.N_BV_L - 2))
+    wb = fj - type(e1)(j0)
+    c = wp.static(tables.TAB_BV) + i0 * wp.static(tables.N_BV_L) + j0
+    x0 = tab[row, c] + (tab[row, c + 1] - tab[row, c]) * wb
+    x1 = tab[row, c + wp.static(tables.N_BV_L)] + (tab[row, c + wp.static(tables.N_BV_L + 1)]
+                                                   - tab[row, c + wp.static(tables.N_BV_L)]) * wb
+    return x0 + (x1 - x0) * wa
+
+
 @wp.func
 def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any, tab: wp.array2d(dtype=Any), row: int):
     """Slopes (x, y) of visible normals for alpha = 1, incidence in the xz-plane (Jakob 2014).
@@ -261,20 +282,7 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any, tab: wp.array2d
     xlim = type(u1)(XLIM)
     lo = -xlim
     hi = wp.min(cot_t, xlim)  # guard: beckmann-vndf-lim-x
-    # initial guess: the float64 inverse tabulated by visible_slope_table, bilinear in
-    # s = tan(theta/2) and in the logit of e1 (about 7e-4 from the root, so few steps remain)
-    fi = wp.clamp(sin_t / (one + cos_t), zero, one) * type(u1)(wp.static(tables.N_BV_S - 1))
-    i0 = wp.min(int(fi), wp.static(tables.N_BV_S - 2))
-    wa = fi - type(u1)(i0)
-    lg = wp.clamp(wp.log(e1 / (one - e1)), type(u1)(-BV_LMAX), type(u1)(BV_LMAX))
-    fj = (lg + type(u1)(BV_LMAX)) * type(u1)(wp.static((tables.N_BV_L - 1) / (2.0 * BV_LMAX)))
-    j0 = wp.min(int(fj), wp.static(tables.N_BV_L - 2))
-    wb = fj - type(u1)(j0)
-    c = wp.static(tables.TAB_BV) + i0 * wp.static(tables.N_BV_L) + j0
-    x0 = tab[row, c] + (tab[row, c + 1] - tab[row, c]) * wb
-    x1 = tab[row, c + wp.static(tables.N_BV_L)] + (tab[row, c + wp.static(tables.N_BV_L + 1)]
-                                                   - tab[row, c + wp.static(tables.N_BV_L)]) * wb
-    x = wp.clamp(x0 + (x1 - x0) * wa, lo, hi)  # guard: beckmann-vndf-guess
+    x = wp.clamp(_tabulated_guess(cos_t, sin_t, e1, tab, row), lo, hi)  # guard: beckmann-vndf-guess
     # as u1 -> 1 the root sits where F(x) - target is a difference of two numbers near F(cot)
     # (2, or ~tan/sqrt(pi) at grazing), whose float32 rounding would hide it (the remaining
     # mass (1 - u1) F(cot) is as small as F's rounding): for x > 0 the value is formed as

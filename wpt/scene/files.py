@@ -1,0 +1,468 @@
+"""TOML scene files: reading, checking every key (unknown keys are errors that name the key and
+the file) and building the :class:`wpt.scene.spec.SceneSpec`."""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import os
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wpt import names
+from wpt.errors import WptError
+from wpt.scene.ladder import PLASTIC_BASE, PLASTIC_COAT_IOR, default_ladder
+from wpt.scene.meshes import ICOSPHERE_SUBDIVISIONS, icosphere, load_mesh, quad
+from wpt.scene.spec import (
+    CONDUCTORS,
+    FRESNEL_MODES,
+    AreaLight,
+    Camera,
+    Material,
+    MeshObject,
+    SceneSpec,
+)
+from wpt.scene.transforms import with_render_settings
+from wpt.scene.validate import (
+    DEFAULT_ROUGHNESS,
+    MAX_SEED,
+    check_ladder_material,
+    check_masking,
+    check_ndf,
+    check_roughness,
+    check_rows,
+    parse_roughness,
+    resolve_sampler,
+)
+
+# --------------------------------------------------------------------------------------------
+# TOML scene files
+# --------------------------------------------------------------------------------------------
+
+_TOP_KEYS = ("camera", "render", "environment", "lights", "materials", "objects", "ladder")
+_CAMERA_KEYS = ("origin", "target", "up", "fov", "width", "height")
+_RENDER_KEYS = ("spp", "max_depth", "rr_depth", "seed")
+_ENV_KEYS = ("radiance",)
+_LIGHT_KEYS = {
+    "quad": ("type", "center", "size", "normal", "radiance"),
+    "mesh": ("type", "file", "translate", "scale", "radiance"),
+}
+_MATERIAL_KEYS = (
+    "kind", "preset", "eta", "k", "fresnel", "ndf", "roughness", "alpha", "sampler", "masking",
+    "base", "coat_ior",
+)
+_OBJECT_KEYS = {
+    "sphere": ("type", "center", "radius", "subdivisions", "material"),
+    "plane": ("type", "center", "size", "normal", "material"),
+    "mesh": ("type", "file", "translate", "scale", "material"),
+}
+_LADDER_KEYS = ("ndf", "roughness", "material", "rows", "sampler", "masking")
+
+CAMERA_DEFAULTS = {"up": (0.0, 1.0, 0.0), "fov": 45.0, "width": 512, "height": 512}
+
+
+class _File:
+    """Error-reporting helpers bound to one scene file."""
+
+    def __init__(self, shown: str):
+        self.shown = shown
+
+    def err(self, msg: str) -> WptError:
+        return WptError(f"{self.shown}: {msg}")
+
+    def check_keys(self, table: dict, allowed: Sequence[str], where: str) -> None:
+        for key in table:
+            if key not in allowed:
+                full = f"{where}.{key}" if where else key
+                hint = difflib.get_close_matches(key, allowed, n=1)
+                did = f"; did you mean {hint[0]!r}?" if hint else ""
+                raise self.err(f"unknown key {full!r} (allowed: {', '.join(allowed)}){did}")
+
+    def table(self, value: Any, where: str) -> dict:
+        if not isinstance(value, dict):
+            raise self.err(f"{where!r} must be a table")
+        return value
+
+    def number(self, value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise self.err(f"{where!r} must be a finite number (got {value!r})")
+        if positive and value <= 0:
+            raise self.err(f"{where!r} must be > 0 (got {value!r})")
+        if nonneg and value < 0:
+            raise self.err(f"{where!r} must be >= 0 (got {value!r})")
+        return float(value)
+
+    def integer(self, value: Any, where: str, *, minimum: int | None = None) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.err(f"{where!r} must be an integer (got {value!r})")
+        if minimum is not None and value < minimum:
+            raise self.err(f"{where!r} must be >= {minimum} (got {value!r})")
+        return int(value)
+
+    def string(self, value: Any, where: str, choices: Sequence[str] | None = None) -> str:
+        if not isinstance(value, str):
+            raise self.err(f"{where!r} must be a string (got {value!r})")
+        if choices is not None and value not in choices:
+            raise self.err(f"{where!r}: unknown value {value!r} (choose from: {', '.join(choices)})")
+        return value
+
+    def vec3(self, value: Any, where: str, *, scalar_ok: bool = False,
+             nonneg: bool = False) -> tuple[float, float, float]:
+        if scalar_ok and isinstance(value, (int, float)) and not isinstance(value, bool):
+            x = self.number(value, where, nonneg=nonneg)
+            return (x, x, x)
+        if not isinstance(value, list) or len(value) != 3:
+            extra = " or a number" if scalar_ok else ""
+            raise self.err(f"{where!r} must be a list of 3 numbers{extra} (got {value!r})")
+        return tuple(self.number(x, where, nonneg=nonneg) for x in value)  # type: ignore[return-value]
+
+    def size2(self, value: Any, where: str) -> tuple[float, float]:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            x = self.number(value, where, positive=True)
+            return (x, x)
+        if not isinstance(value, list) or len(value) != 2:
+            raise self.err(f"{where!r} must be a number or a list of 2 numbers (got {value!r})")
+        return tuple(self.number(x, where, positive=True) for x in value)  # type: ignore[return-value]
+
+    def scale(self, value: Any, where: str):
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return self.number(value, where, positive=True)
+        return self.vec3(value, where)
+
+    def wrap(self, fn, *args, where: str | None = None):
+        """Call a check and prefix its WptError with the file name (and the key)."""
+        try:
+            return fn(*args)
+        except WptError as exc:
+            raise self.err(f"{where}: {exc}" if where else str(exc)) from None
+
+
+def read_toml(path: str | os.PathLike) -> tuple[dict, _File]:
+    shown = str(path)
+    f = _File(shown)
+    p = Path(path)
+    if not p.is_file():
+        raise f.err("scene file not found")
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise f.err(f"invalid TOML ({exc})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise f.err(f"cannot read scene file ({exc})") from None
+    f.check_keys(data, _TOP_KEYS, "")
+    return data, f
+
+
+def is_ladder_file(path: str | os.PathLike) -> bool:
+    data, _ = read_toml(path)
+    return "ladder" in data
+
+
+def _parse_render(data: dict, f: _File) -> dict:
+    r = f.table(data.get("render", {}), "render")
+    f.check_keys(r, _RENDER_KEYS, "render")
+    out = {}
+    if "spp" in r:
+        out["spp"] = f.integer(r["spp"], "render.spp", minimum=1)
+    if "max_depth" in r:
+        out["max_depth"] = f.integer(r["max_depth"], "render.max_depth", minimum=1)
+    if "rr_depth" in r:
+        out["rr_depth"] = f.integer(r["rr_depth"], "render.rr_depth", minimum=0)
+    if "seed" in r:
+        out["seed"] = f.integer(r["seed"], "render.seed", minimum=0)
+        if out["seed"] > MAX_SEED:
+            raise f.err(f"'render.seed' must be <= {MAX_SEED}")
+    return out
+
+
+def _parse_ladder_table(data: dict, f: _File) -> dict:
+    for key in data:
+        if key not in ("ladder", "render"):
+            raise f.err(f"[ladder] generates the whole scene; key {key!r} cannot be combined with it "
+                        "(only [render] can)")
+    lad = f.table(data["ladder"], "ladder")
+    f.check_keys(lad, _LADDER_KEYS, "ladder")
+    out: dict[str, Any] = {}
+    for key in ("ndf", "material", "sampler", "masking"):
+        if key in lad:
+            out[key] = f.string(lad[key], f"ladder.{key}")
+    if "roughness" in lad:
+        rv = lad["roughness"]
+        if isinstance(rv, str):
+            out["roughness"] = f.wrap(parse_roughness, rv, where="ladder.roughness")
+        elif isinstance(rv, list) and rv:
+            out["roughness"] = f.wrap(check_roughness, [f.number(x, "ladder.roughness") for x in rv],
+                                      where="ladder.roughness")
+        else:
+            raise f.err("'ladder.roughness' must be a non-empty list of numbers or a range string like \"0.1:0.9\"")
+    if "rows" in lad:
+        rows = lad["rows"]
+        if not isinstance(rows, list) or not all(isinstance(x, str) for x in rows):
+            raise f.err("'ladder.rows' must be a list of strings")
+        out["rows"] = f.wrap(check_rows, rows, where="ladder.rows")
+    if "material" in out:
+        f.wrap(check_ladder_material, out["material"], where="ladder.material")
+    return out
+
+
+def _parse_material(name: str, m: dict, f: _File, ndf_override: str | None, sampler_override: str | None,
+                    masking_override: str | None) -> Material:
+    where = f"materials.{name}"
+    f.table(m, where)
+    f.check_keys(m, _MATERIAL_KEYS, where)
+    kind = f.string(m.get("kind", "conductor"), f"{where}.kind", tuple(names.MATERIAL_KINDS))
+    fresnel = f.string(m.get("fresnel", "conductor"), f"{where}.fresnel", FRESNEL_MODES)
+
+    if kind == "diffuse":
+        for key in ("preset", "eta", "k", "fresnel", "ndf", "roughness", "alpha", "sampler", "masking", "coat_ior"):
+            if key in m:
+                raise f.err(f"key '{where}.{key}' does not apply to kind 'diffuse' (it uses only 'base')")
+        base = f.vec3(m.get("base", [0.8, 0.8, 0.8]), f"{where}.base", scalar_ok=True, nonneg=True)
+        return Material(kind="diffuse", base=base, name=name)
+
+    ndf_name = ndf_override or f.string(m.get("ndf", "ggx"), f"{where}.ndf")
+    f.wrap(check_ndf, ndf_name, where=f"{where}.ndf")
+    if ndf_override is not None:
+        sampler = f.wrap(resolve_sampler, ndf_name, sampler_override, where=f"{where}.sampler")
+    else:
+        s = sampler_override if sampler_override is not None else m.get("sampler")
+        if s is not None:
+            s = f.string(s, f"{where}.sampler")
+        sampler = f.wrap(resolve_sampler, ndf_name, s, where=f"{where}.sampler")
+    masking = masking_override or f.string(m.get("masking", "height-correlated"), f"{where}.masking")
+    f.wrap(check_masking, masking, where=f"{where}.masking")
+    if "roughness" in m and "alpha" in m:
+        raise f.err(f"'{where}' gives both 'roughness' and 'alpha' (give one)")
+    if "alpha" in m:
+        alpha = f.number(m["alpha"], f"{where}.alpha")
+        if not 0.0 <= alpha <= 1.0:
+            raise f.err(f"'{where}.alpha' {alpha!r} is outside [0, 1]")
+        roughness = math.sqrt(alpha)
+    else:
+        roughness = f.number(m.get("roughness", 0.5), f"{where}.roughness")
+        if not 0.0 <= roughness <= 1.0:
+            raise f.err(f"'{where}.roughness' {roughness!r} is outside [0, 1]")
+        alpha = roughness**2
+    common = dict(ndf=ndf_name, roughness=roughness, alpha=alpha, sampler=sampler, masking=masking,
+                  fresnel=fresnel, name=name)
+
+    if kind == "plastic":
+        for key in ("preset", "eta", "k"):
+            if key in m:
+                raise f.err(f"key '{where}.{key}' does not apply to kind 'plastic'")
+        base = f.vec3(m.get("base", list(PLASTIC_BASE)), f"{where}.base", scalar_ok=True, nonneg=True)
+        coat = f.number(m.get("coat_ior", PLASTIC_COAT_IOR), f"{where}.coat_ior", positive=True)
+        return Material(kind="plastic", base=base, coat_ior=coat, **common)
+
+    for key in ("base", "coat_ior"):
+        if key in m:
+            raise f.err(f"key '{where}.{key}' does not apply to kind 'conductor'")
+    if "preset" in m and ("eta" in m or "k" in m):
+        raise f.err(f"'{where}' gives both 'preset' and 'eta'/'k' (give one)")
+    if ("eta" in m) != ("k" in m):
+        raise f.err(f"'{where}' needs both 'eta' and 'k'")
+    if "eta" in m:
+        eta = f.vec3(m["eta"], f"{where}.eta", scalar_ok=True)
+        k = f.vec3(m["k"], f"{where}.k", scalar_ok=True, nonneg=True)
+    else:
+        preset = f.string(m.get("preset", "gold"), f"{where}.preset", tuple(CONDUCTORS))
+        eta, k = CONDUCTORS[preset]
+    return Material(kind="conductor", eta=eta, k=k, **common)
+
+
+def _parse_general(data: dict, f: _File, base_dir: Path, *, ndf: str | None, sampler: str | None,
+                   masking: str | None) -> tuple[dict, tuple[Material, ...], tuple[MeshObject, ...],
+                                                 tuple[AreaLight, ...], Camera, tuple[float, float, float]]:
+    """The tables of a general scene file: (render settings, materials, objects, lights, camera,
+    environment radiance)."""
+    render = _parse_render(data, f)
+    camera = _parse_camera(data, f)
+    env_t = f.table(data.get("environment", {}), "environment")
+    f.check_keys(env_t, _ENV_KEYS, "environment")
+    env = f.vec3(env_t.get("radiance", 0.0), "environment.radiance", scalar_ok=True, nonneg=True)
+
+    mats_t = f.table(data.get("materials", {}), "materials")
+    mat_names = list(mats_t)
+    materials = tuple(
+        _parse_material(name, mats_t[name], f, ndf, sampler, masking) for name in mat_names
+    )
+    objects = _parse_objects(data, f, base_dir, mat_names)
+    lights = _parse_lights(data, f, base_dir)
+    if not objects and not lights:
+        raise f.err("the scene has no [[objects]] and no [[lights]]")
+    return render, materials, tuple(objects), tuple(lights), camera, env
+
+
+def _parse_camera(data: dict, f: _File) -> Camera:
+    if "camera" not in data:
+        raise f.err("missing [camera] table")
+    cam = f.table(data["camera"], "camera")
+    f.check_keys(cam, _CAMERA_KEYS, "camera")
+    for key in ("origin", "target"):
+        if key not in cam:
+            raise f.err(f"missing key 'camera.{key}'")
+    fov = f.number(cam.get("fov", CAMERA_DEFAULTS["fov"]), "camera.fov", positive=True)
+    if fov >= 180.0:
+        raise f.err(f"'camera.fov' must be < 180 degrees (got {fov!r})")
+    camera = Camera(
+        origin=f.vec3(cam["origin"], "camera.origin"),
+        target=f.vec3(cam["target"], "camera.target"),
+        up=f.vec3(cam.get("up", list(CAMERA_DEFAULTS["up"])), "camera.up"),
+        fov_deg=fov,
+        width=f.integer(cam.get("width", CAMERA_DEFAULTS["width"]), "camera.width", minimum=1),
+        height=f.integer(cam.get("height", CAMERA_DEFAULTS["height"]), "camera.height", minimum=1),
+    )
+    if np.allclose(camera.origin, camera.target):
+        raise f.err("'camera.origin' and 'camera.target' are the same point")
+    return camera
+
+
+def _mesh_file(entry: dict, where: str, f: _File, base_dir: Path):
+    """(vertices, faces, normals) of an object's or light's ``file``, relative to the scene file."""
+    rel = f.string(entry["file"], f"{where}.file")
+    p = (base_dir / rel) if not os.path.isabs(rel) else Path(rel)
+    translate = f.vec3(entry.get("translate", [0, 0, 0]), f"{where}.translate")
+    scale = f.scale(entry.get("scale", 1.0), f"{where}.scale")
+    return load_mesh(p, f"{f.shown}: {where}.file {rel!r} ({p})", translate, scale)
+
+
+def _parse_objects(data: dict, f: _File, base_dir: Path, mat_names: list[str]) -> list[MeshObject]:
+    objs_v = data.get("objects", [])
+    if not isinstance(objs_v, list):
+        raise f.err("'objects' must be an array of tables ([[objects]])")
+    objects: list[MeshObject] = []
+    for idx, o in enumerate(objs_v):
+        where = f"objects[{idx}]"
+        o = f.table(o, where)
+        if "type" not in o:
+            raise f.err(f"missing key '{where}.type' (choose from: {', '.join(_OBJECT_KEYS)})")
+        typ = f.string(o["type"], f"{where}.type", tuple(_OBJECT_KEYS))
+        f.check_keys(o, _OBJECT_KEYS[typ], where)
+        if "material" not in o:
+            raise f.err(f"missing key '{where}.material'")
+        mname = f.string(o["material"], f"{where}.material")
+        if mname not in mat_names:
+            raise f.err(f"'{where}.material' names unknown material {mname!r} "
+                        f"(defined: {', '.join(mat_names) if mat_names else 'none'})")
+        if typ == "sphere":
+            center = f.vec3(o.get("center", [0, 0, 0]), f"{where}.center")
+            radius = f.number(o.get("radius", 1.0), f"{where}.radius", positive=True)
+            sub = f.integer(o.get("subdivisions", ICOSPHERE_SUBDIVISIONS), f"{where}.subdivisions", minimum=0)
+            if sub > 7:
+                raise f.err(f"'{where}.subdivisions' must be <= 7 (got {sub})")
+            v, fc, n = icosphere(center, radius, sub)
+        elif typ == "plane":
+            for key in ("size",):
+                if key not in o:
+                    raise f.err(f"missing key '{where}.{key}'")
+            center = f.vec3(o.get("center", [0, 0, 0]), f"{where}.center")
+            size = f.size2(o["size"], f"{where}.size")
+            normal = f.vec3(o.get("normal", [0, 1, 0]), f"{where}.normal")
+            v, fc, n = f.wrap(quad, center, size, normal, where=f"{where}.normal")
+        else:
+            if "file" not in o:
+                raise f.err(f"missing key '{where}.file'")
+            v, fc, n = _mesh_file(o, where, f, base_dir)
+        objects.append(MeshObject(v, fc, n, material=mat_names.index(mname), name=f"{typ}_{idx}"))
+    return objects
+
+
+def _parse_lights(data: dict, f: _File, base_dir: Path) -> list[AreaLight]:
+    lights_v = data.get("lights", [])
+    if not isinstance(lights_v, list):
+        raise f.err("'lights' must be an array of tables ([[lights]])")
+    lights: list[AreaLight] = []
+    for idx, li in enumerate(lights_v):
+        where = f"lights[{idx}]"
+        li = f.table(li, where)
+        if "type" not in li:
+            raise f.err(f"missing key '{where}.type' (choose from: {', '.join(_LIGHT_KEYS)})")
+        typ = f.string(li["type"], f"{where}.type", tuple(_LIGHT_KEYS))
+        f.check_keys(li, _LIGHT_KEYS[typ], where)
+        if "radiance" not in li:
+            raise f.err(f"missing key '{where}.radiance'")
+        rad = f.vec3(li["radiance"], f"{where}.radiance", scalar_ok=True, nonneg=True)
+        if typ == "quad":
+            for key in ("center", "size", "normal"):
+                if key not in li:
+                    raise f.err(f"missing key '{where}.{key}'")
+            v, fc, _ = f.wrap(quad, f.vec3(li["center"], f"{where}.center"), f.size2(li["size"], f"{where}.size"),
+                              f.vec3(li["normal"], f"{where}.normal"), where=f"{where}.normal")
+        else:
+            if "file" not in li:
+                raise f.err(f"missing key '{where}.file'")
+            v, fc, _ = _mesh_file(li, where, f, base_dir)
+        lights.append(AreaLight(v, fc, rad, name=f"light_{idx}"))
+    return lights
+
+
+def load_scene(
+    path: str | os.PathLike,
+    *,
+    ndf: str | None = None,
+    roughness: Sequence[float] | None = None,
+    material: str | None = None,
+    rows: Sequence[str] | None = None,
+    sampler: str | None = None,
+    masking: str | None = None,
+    spp: int | None = None,
+    seed: int | None = None,
+) -> SceneSpec:
+    """Build a SceneSpec from a TOML scene file. Arguments that are not None override the file:
+
+    * for a ``[ladder]`` file every argument overrides the matching ``[ladder]``/``[render]`` key;
+    * for a general file ``ndf`` replaces the NDF of every microfacet material (and resets its
+      sampler to ``sampler`` or the new NDF's default), ``sampler`` and ``masking`` replace those
+      of every microfacet material, ``spp``/``seed`` replace ``[render]``; ``roughness``,
+      ``material`` and ``rows`` are ladder-only and raise WptError.
+    """
+    data, f = read_toml(path)
+    name = Path(path).stem
+    if "ladder" in data:
+        lad = _parse_ladder_table(data, f)
+        render = _parse_render(data, f)
+        if "max_depth" in render or "rr_depth" in render:
+            extra_r = {k: render[k] for k in ("max_depth", "rr_depth") if k in render}
+        else:
+            extra_r = {}
+        args = dict(
+            ndf=ndf if ndf is not None else lad.get("ndf", "ggx"),
+            roughness=roughness if roughness is not None else lad.get("roughness", DEFAULT_ROUGHNESS),
+            material=material if material is not None else lad.get("material", "gold"),
+            rows=rows if rows is not None else lad.get("rows", ("metal",)),
+            sampler=sampler if sampler is not None else (lad.get("sampler") if ndf is None else None),
+            masking=masking if masking is not None else lad.get("masking", "height-correlated"),
+            spp=spp if spp is not None else render.get("spp", 64),
+            seed=seed if seed is not None else render.get("seed", 0),
+        )
+        try:
+            scene = default_ladder(name=name, **args)
+        except WptError as exc:
+            raise f.err(str(exc)) from None
+        return dataclasses.replace(scene, **extra_r) if extra_r else scene
+
+    for arg, value in (("roughness", roughness), ("material", material), ("rows", rows)):
+        if value is not None:
+            raise WptError(f"{f.shown}: {arg} applies only to ladder scenes (this file has no [ladder] table)")
+    base_dir = Path(path).parent
+    render, materials, objects, lights, camera, env = _parse_general(
+        data, f, base_dir, ndf=ndf, sampler=sampler, masking=masking
+    )
+    scene = SceneSpec(
+        name=name,
+        camera=camera,
+        materials=materials,
+        objects=objects,
+        env_radiance=env,
+        area_lights=lights,
+        spp=render.get("spp", 64),
+        max_depth=render.get("max_depth", 8),
+        rr_depth=render.get("rr_depth", 5),
+        seed=render.get("seed", 0),
+    )
+    return with_render_settings(scene, spp=spp, seed=seed)

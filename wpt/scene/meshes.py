@@ -1,0 +1,155 @@
+"""Meshes: icospheres, rectangles, smooth vertex normals and mesh files (through trimesh, imported
+only when needed)."""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numpy as np
+
+from wpt.errors import WptError
+
+ICOSPHERE_SUBDIVISIONS = 5
+
+
+# --------------------------------------------------------------------------------------------
+# Geometry helpers
+# --------------------------------------------------------------------------------------------
+
+
+def _import_trimesh():
+    """``import trimesh`` with Ctrl-C deferred until the import is done.
+
+    trimesh guards its optional imports with ``except BaseException``, so a KeyboardInterrupt
+    that arrives while it is being imported (about a second) would be swallowed and the run
+    would go on. In the main thread a SIGINT during the import is held back and re-raised
+    after it.
+    """
+    import sys
+
+    if "trimesh" in sys.modules:
+        return sys.modules["trimesh"]
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        import trimesh
+
+        return trimesh
+    caught = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        import trimesh
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught:
+        raise KeyboardInterrupt
+    return trimesh
+
+
+@functools.lru_cache(maxsize=8)
+def _unit_icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
+    """``trimesh.creation.icosphere(subdivisions, radius=1)``, kept in wpt's disk cache by trimesh
+    version: importing trimesh costs about a second per run, reading the arrays milliseconds."""
+    from importlib.metadata import version
+
+    from wpt.io import cache as _cache
+    def build():
+        trimesh = _import_trimesh()
+        m = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+        return {"v": np.asarray(m.vertices, dtype=np.float64), "f": np.asarray(m.faces, dtype=np.int32)}
+
+    arrays = _cache.load_or_build("icosphere", _cache.key("icosphere", subdivisions, version("trimesh")), build)
+    v, f = arrays["v"], arrays["f"]
+    v.setflags(write=False)
+    f.setflags(write=False)
+    return v, f
+
+
+def icosphere(center, radius: float, subdivisions: int = ICOSPHERE_SUBDIVISIONS):
+    """(vertices, faces, normals) of ``trimesh.creation.icosphere(subdivisions, radius=1)``
+    scaled by ``radius`` and moved to ``center``; normals are the analytic ``v / |v|``."""
+    v, f = _unit_icosphere(int(subdivisions))
+    n = v / np.linalg.norm(v, axis=1, keepdims=True)
+    verts = v * float(radius) + np.asarray(center, dtype=np.float64)
+    return verts.astype(np.float32), f.copy(), n.astype(np.float32)
+
+
+def _normalize(v) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64)
+    n = np.linalg.norm(v)
+    if not np.isfinite(n) or n == 0.0:
+        raise WptError(f"normal {tuple(v.tolist())} has zero length")
+    return v / n
+
+
+def quad_frame(normal) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Tangent axes (u, v) and the unit normal n of a quad: for normals along ±y, u = +x and
+    v = +z; otherwise u = normalize(cross(+y, n)) and v = cross(n, u)."""
+    n = _normalize(normal)
+    if abs(n[1]) > 0.999999:
+        u = np.array([1.0, 0.0, 0.0])
+        v = np.array([0.0, 0.0, 1.0])
+    else:
+        u = np.cross([0.0, 1.0, 0.0], n)
+        u /= np.linalg.norm(u)
+        v = np.cross(n, u)
+    return u, v, n
+
+
+def quad(center, size, normal) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(vertices, faces, normals) of a two-triangle rectangle of ``size`` = (size_u, size_v)
+    centred at ``center`` whose right-hand-rule winding normal is ``normal``."""
+    u, v, n = quad_frame(normal)
+    c = np.asarray(center, dtype=np.float64)
+    su, sv = (float(size), float(size)) if np.isscalar(size) else (float(size[0]), float(size[1]))
+    hu, hv = 0.5 * su * u, 0.5 * sv * v
+    verts = np.array([c - hu - hv, c + hu - hv, c + hu + hv, c - hu + hv])
+    faces = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int32)
+    geo = np.cross(verts[1] - verts[0], verts[2] - verts[0])
+    if np.dot(geo, n) < 0.0:
+        faces = faces[:, ::-1].copy()
+    normals = np.tile(n, (4, 1))
+    return verts.astype(np.float32), faces, normals.astype(np.float32)
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted vertex normals: the sum of the (unnormalized) face normals of the faces
+    around each vertex, normalized. Vertices on no face get (0, 1, 0)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    n = np.zeros_like(v)
+    np.add.at(n, f.reshape(-1), np.repeat(fn, 3, axis=0))
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    bad = length[:, 0] == 0.0
+    n[bad] = (0.0, 1.0, 0.0)
+    length[bad] = 1.0
+    return (n / length).astype(np.float32)
+
+
+def load_mesh(path: Path, shown: str, translate=(0.0, 0.0, 0.0), scale=1.0):
+    """Load a triangle mesh file with trimesh, apply ``scale`` then ``translate``; returns
+    (vertices, faces, normals). ``shown`` is how the file is named in error messages."""
+    if not path.is_file():
+        raise WptError(f"{shown}: mesh file not found")
+    trimesh = _import_trimesh()
+    try:
+        mesh = trimesh.load(str(path), force="mesh", process=False)
+        verts = np.asarray(mesh.vertices, dtype=np.float64)
+        faces = np.asarray(mesh.faces, dtype=np.int64)
+    except WptError:
+        raise
+    except Exception as exc:  # trimesh raises many kinds of errors for bad files
+        raise WptError(f"{shown}: cannot read mesh ({type(exc).__name__}: {exc})") from None
+    if verts.ndim != 2 or verts.shape[1:] != (3,) or faces.ndim != 2 or faces.shape[1:] != (3,) or len(faces) == 0:
+        raise WptError(f"{shown}: mesh is empty (no triangles)")
+    if not np.all(np.isfinite(verts)):
+        raise WptError(f"{shown}: mesh has non-finite vertex coordinates")
+    if faces.min() < 0 or faces.max() >= len(verts):
+        raise WptError(f"{shown}: mesh has face indices out of range")
+    verts = verts * np.asarray(scale, dtype=np.float64) + np.asarray(translate, dtype=np.float64)
+    if not np.all(np.isfinite(verts)):
+        raise WptError(f"{shown}: mesh has non-finite vertex coordinates after scale/translate")
+    return verts.astype(np.float32), faces.astype(np.int32), vertex_normals(verts, faces)

@@ -40,7 +40,7 @@ TOL_TABLE_VIEW = 1.5e-5  # table vs direct quadrature, off-grid mu >= 0.05 (meas
 TOL_TABLE_VCAV = 4e-5  # the same for vcavity, whose min() puts kinks into E(mu) (measured 2.2e-5)
 TOL_TABLE_TABULATED = 3e-4  # phong/gaussian at mu < 0.05: their piecewise-linear Lambda tables put
 #                             kinks into E(mu) at grazing (measured 1.6e-4; scored pixels have mu > 0.05)
-TOL_TABLE_53 = 6e-5  # microfacet_reference.md §5.3 prints 4 decimals (rounding 5e-5)
+TOL_TABLE_53 = 6e-5  # the albedo table of docs/model.md prints 4 decimals (rounding 5e-5)
 TOL_QR = 1e-6  # vs tests/quadrature_reference.py for mu >= 0.05 (measured 2.5e-7)
 TOL_PIXEL = 1e-6  # 8 x 8 Gauss-Legendre pixel rule vs 16 x 16 on scored pixels (measured 2e-7)
 
@@ -70,7 +70,7 @@ def combo_run(ndf: str, sampler: str) -> dict:
 # The reference's own accuracy
 # ------------------------------------------------------------------------------------------
 
-# microfacet_reference.md §5.3: (r, theta_o in degrees) -> {(ndf, masking): E}
+# docs/model.md, "Single-scattering albedo": (r, theta_o in degrees) -> {(ndf, masking): E}
 TABLE_53 = {
     (0.25, 0): {"ggx": (0.9957, 0.9957), "beckmann": (1.0000, 1.0000)},
     (0.25, 80): {"ggx": (0.9354, 0.9344), "beckmann": (0.9807, 0.9807)},

@@ -178,9 +178,13 @@ def test_stability_holds_its_table_and_the_guards():
 
 
 def test_no_document_cites_a_file_outside_the_repository():
-    for path in documents():
+    """Neither the documents nor the code and scene files cite files outside the repository (the
+    words are split here so that this file does not cite them either)."""
+    words = ("microfacet_" + "reference", "../" + "shared")
+    code = [*ROOT.glob("wpt/**/*.py"), *ROOT.glob("tests/*.py"), *ROOT.glob("benchmarks/*.py"), *ROOT.glob("scenes/*")]
+    for path in [*documents(), *code]:
         text = path.read_text(encoding="utf-8")
-        for word in ("microfacet_reference", "../shared"):
+        for word in words:
             assert word not in text, (path.name, word)
 
 

@@ -409,3 +409,14 @@ def test_beckmann_vndf_slopes_match_an_independent_float64_inversion():
             err = np.abs(x - r)
             assert err.max() <= tol and err[middle].max() <= tol_mid, (prec, alpha, err.max(), err[middle].max())
 
+
+
+@pytest.mark.parametrize("name", NDFS)
+def test_the_name_registry_agrees_with_each_ndf_module(name):
+    """wpt.names says, without importing Warp, what each NDF module defines: its visible-normal
+    sampler (the CLI's and the scene files' sampler checks rely on it) and its title."""
+    import wpt.names
+
+    entry, ndf = wpt.names.NDFS[name], wpt.core.ndf.bundle(name)
+    assert entry.vndf == (ndf.sample_vndf is not None) == (ndf.pdf_vndf is not None)
+    assert wpt.names.samplers_for(name)[: len(ndf.samplers)] == ndf.samplers and ndf.title == entry.title

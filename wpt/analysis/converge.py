@@ -24,7 +24,7 @@ rays against the analytic spheres.
 
 Accuracy, asserted by the tests (measured values in brackets): the quadrature is converged to
 < 5e-8 [2e-8; < 1e-11 for alpha >= 0.2] (finer rule), matches an independent integral over wi to
-< 2e-9 down to mu = 1e-3, ``microfacet_reference.md`` §5.3 to its 4 printed decimals and
+< 2e-9 down to mu = 1e-3, the published albedo table (docs/model.md, "Single-scattering albedo") to its 4 printed decimals and
 ``tests/quadrature_reference.py`` to < 1e-6 for mu >= 0.05 [2.5e-7]. The table adds < 1.5e-5 for
 mu >= 0.05 [5e-6; vcavity 2.2e-5, whose min() puts kinks into E(mu)], and below mu = 0.05 up to
 1.6e-4 for phong and gaussian, whose piecewise-linear Lambda tables put kinks into E at grazing.

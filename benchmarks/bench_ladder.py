@@ -2,9 +2,10 @@
 
 Prints, for GGX and Beckmann at 64 spp (1152 x 256, max depth 8): median over --runs of
 samples/s, rays/s, seconds per image; peak memory; cold compile time (empty Warp kernel cache,
-in a fresh process) and warm start overhead (process start to first sample, kernels cached);
-thread scaling (1 vs 2 threads); pure ray-casting throughput of wp.Mesh on bounce rays of the same
-scene (the ceiling of this design) and the fraction the path tracer reaches. If Mitsuba 3 is
+in a fresh process), warm start overhead (process start to first sample, kernels cached) and the
+whole-process time of a tiny render (benchmarks/bench_startup.py); thread scaling (1 vs 2
+threads); pure ray-casting throughput of wp.Mesh on bounce rays of the same scene (the ceiling of
+this design) and the fraction the path tracer reaches. If Mitsuba 3 is
 importable (optional ``bench`` extra; its LLVM variant needs libLLVM >= 16), renders the same
 meshes with it in the same run and prints wpt/Mitsuba for samples/s and for RMSE at equal time
 against a shared high-spp Mitsuba reference (wpt renders with --masking separable, Mitsuba's).
@@ -194,6 +195,13 @@ def main():
         print(f"{r['ndf']:9} {w['samples_per_s'] / 1e6:10.3f} {w['rays_per_s'] / 1e6:8.2f} {w['rays_per_sample']:8.2f} "
               f"{w['seconds']:8.2f} {r['scaling']:7.2f}x {r['cold_compile_s']:11.2f}s {r['warm_start_s']:9.2f}s")
     print(f"peak memory of this process (wpt renders): {peak:.0f} MiB")
+    import statistics
+
+    from bench_startup import whole_process  # benchmarks/bench_startup.py: the phases of a start
+
+    starts = whole_process(5)
+    print(f"warm whole process, wpt render --spp 1 --resolution 8x8: median {statistics.median(starts):.2f} s "
+          f"of 5 (goal <= 1.5 s; where it goes: python benchmarks/bench_startup.py)")
     for r in rows:
         a = r["accel"]
         print(f"{r['ndf']}: ray casting with wp.Mesh {a['warp'] / 1e6:.3f} M samples/s, with wpt's BVH "

@@ -25,9 +25,14 @@ import numpy as np
 import warp as wp
 
 from wpt import _warp
+from wpt.accel.build import build_cached
+from wpt.accel.pixel_lists import CAND_DTYPE, pixel_lists_cached
+from wpt.accel.traverse import Accel, Cand
 from wpt.core import bsdf, tables
 from wpt.core.ndf import NDFS, bundle
 from wpt.errors import WptError
+from wpt.render.kernel import Camera, Film, Lights, Materials, Pass, Surfaces, make_path_kernel
+from wpt.scene.camera import camera_basis
 from wpt.scene.spec import SceneSpec
 
 ACCELS = ("auto", "wpt", "warp")
@@ -86,8 +91,6 @@ CAMERA_LISTS = True
 
 def get_kernel(config, own_accel: bool = True):
     """The path-tracing kernel for a scene configuration (built once per process)."""
-    from wpt.render.kernel import make_path_kernel
-
     key = (config, own_accel, CAMERA_PACKETS)
     with _kernel_lock:
         if key not in _kernel_cache:
@@ -99,8 +102,6 @@ def get_kernel(config, own_accel: bool = True):
 
 def _camera(scene: SceneSpec):
     """(origin, forward, right, up, tan(fov_x / 2)): wpt.scene.camera.camera_basis, checked."""
-    from wpt.scene.camera import camera_basis
-
     c = scene.camera
     f = np.asarray(c.target, float) - np.asarray(c.origin, float)
     if np.linalg.norm(np.cross(f / np.linalg.norm(f), np.asarray(c.up, float))) == 0:
@@ -134,8 +135,6 @@ class Renderer:
         self.compile_seconds = time.perf_counter() - t
 
     def _upload(self):
-        from wpt.render.kernel import Film, Pass
-
         s, dev = self.scene, self.device
         geo = _scene_geometry(s)
         self.acc, self.surf = self._upload_surfaces(geo)
@@ -154,15 +153,10 @@ class Renderer:
 
     def _upload_surfaces(self, geo):
         """(Accel, Surfaces): the ray caster's data and the per-triangle shading records."""
-        from wpt.accel.traverse import Accel
-        from wpt.render.kernel import Surfaces
-
         dev = self.device
         V, F, fn, fmat = geo.vertices, geo.faces, geo.face_normals, geo.face_mat
         surf = Surfaces()
         if self.accel == "wpt":
-            from wpt.accel.build import build_cached
-
             self.accel_data = ad = build_cached(geo.parts)
             acc = ad.upload(dev)
             self.mesh = None
@@ -185,9 +179,6 @@ class Renderer:
     def _upload_pixel_lists(self, surf):
         """The camera packets' per-pixel triangle lists (wpt.accel.pixel_lists); span count -1:
         walk the BVH."""
-        from wpt.accel.pixel_lists import CAND_DTYPE, pixel_lists_cached
-        from wpt.accel.traverse import Cand
-
         dev = self.device
         span = np.array([[0, -1]], np.int32)
         cand = np.zeros(1, CAND_DTYPE)
@@ -201,8 +192,6 @@ class Renderer:
         surf.pix_cand = wp.uint64(self.pix_cand.ptr or 0)
 
     def _launch(self, offset: int, count: int, s0: int, s1: int):
-        from wpt.render.kernel import Pass
-
         pas = Pass()
         pas.pix_offset, pas.s_begin, pas.s_end = offset, s0, s1
         pas.spp_stride, pas.seed, pas.max_depth, pas.rr_depth = (self.pas.spp_stride, self.pas.seed,
@@ -379,8 +368,6 @@ def _slot_order(ad, parts) -> np.ndarray:
 
 def _upload_materials(materials, ndf_names, dev):
     """The scene's materials as the kernel's :class:`wpt.render.kernel.Materials` (float32)."""
-    from wpt.render.kernel import Materials
-
     ids, params, rows, delta = bsdf.material_arrays(materials, ndf_names)
     mats = Materials()
     mats.ids = wp.array(ids, dtype=bsdf.MaterialIds, device=dev)
@@ -392,8 +379,6 @@ def _upload_materials(materials, ndf_names, dev):
 
 def _upload_lights(geo: _Geometry, env, dev):
     """The emitting triangles and the environment as :class:`wpt.render.kernel.Lights`."""
-    from wpt.render.kernel import Lights
-
     def vec3s(key):
         lst = geo.emitters[key]
         a = np.concatenate(lst).astype(np.float32) if lst else np.zeros((1, 3), np.float32)
@@ -410,8 +395,6 @@ def _upload_lights(geo: _Geometry, env, dev):
 
 
 def _camera_struct(cam, width: int, height: int):
-    from wpt.render.kernel import Camera
-
     o, f, r, u, th = cam
     c = Camera()
     c.origin, c.fwd, c.right, c.up = wp.vec3(*o), wp.vec3(*f), wp.vec3(*r), wp.vec3(*u)

@@ -52,7 +52,12 @@ def _text_symbols(obj: str) -> dict[str, tuple[str, int, int]]:
 def write_perf_map(pid: int | None = None) -> str:
     """Write perf's map for every CPU module Warp has loaded in this process; returns its path."""
     import warp as wp  # noqa: F401
-    from warp._src import context
+
+    try:
+        from warp._src import context  # Warp's loaded modules are known only to its private runtime
+    except ImportError:
+        raise RuntimeError("perfmap needs Warp's private module warp._src.context, which this Warp "
+                           "version does not have") from None
 
     pid = pid or os.getpid()
     lines, index = [], []
@@ -88,7 +93,10 @@ def write_perf_map(pid: int | None = None) -> str:
 def _modules():
     import gc
 
-    from warp._src.context import Module
+    try:
+        from warp._src.context import Module
+    except ImportError:
+        return []  # no private Module class: only the runtime's registry (write_perf_map) is used
 
     return [o for o in gc.get_objects() if isinstance(o, Module)]
 

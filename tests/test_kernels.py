@@ -76,7 +76,8 @@ def _nvrtc_available():
     from wpt import _warp
 
     _warp.init()
-    rt = wp._src.context.runtime
+    # Warp says whether it has NVRTC only through its private runtime; without it, skip
+    rt = getattr(getattr(getattr(wp, "_src", None), "context", None), "runtime", None)
     return getattr(rt, "toolkit_version", None) is not None
 
 

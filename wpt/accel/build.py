@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wpt.accel.bvh_binned import build_bvh_binned
 from wpt.accel.layout import (
     CONVEX_FLAT,
     CONVEX_IN,
@@ -39,6 +40,7 @@ from wpt.accel.layout import (
     Blas,
     _leaf_ref,
 )
+from wpt.io import cache as _cache
 
 
 def build_wide(v: np.ndarray, f: np.ndarray) -> "Wide":
@@ -49,8 +51,6 @@ def build_wide(v: np.ndarray, f: np.ndarray) -> "Wide":
 def build_blas(v: np.ndarray, f: np.ndarray) -> Blas:
     """Binary binned-SAH BVH over triangles (v: (V, 3), f: (F, 3)), built level by level in
     numpy (:func:`wpt.accel.bvh_binned.build_bvh_binned`; :func:`build_bvh` is the slower full sweep)."""
-    from wpt.accel.bvh_binned import build_bvh_binned
-
     tri = np.asarray(v, np.float64)[np.asarray(f, np.int64).reshape(-1, 3)].reshape(-1, 3, 3)  # (F, 3, 3)
     return build_bvh_binned(tri.min(axis=1), tri.max(axis=1), LEAF_SIZE)
 
@@ -438,7 +438,6 @@ def surface_walk_data(v: np.ndarray, f: np.ndarray, tri_order: np.ndarray, cente
 
 def convexity_cached(v: np.ndarray, f: np.ndarray) -> int:
     """:func:`convexity`, memoized in wpt's disk cache by the bytes of (v, f)."""
-    from wpt.io import cache as _cache
     v = np.ascontiguousarray(v, np.float64)
     f = np.ascontiguousarray(f, np.int64)
     z = _cache.load_or_build("convex", _cache.key("convex", 2, v, f), lambda: {"k": np.array([convexity(v, f)])})
@@ -452,7 +451,6 @@ WALK_DATA_VERSION = 1
 def surface_walk_data_cached(v: np.ndarray, f: np.ndarray, tri_order: np.ndarray, center: np.ndarray, convex: int):
     """:func:`surface_walk_data`, memoized in wpt's disk cache by everything it derives from
     (so that a warm start loads it instead of building it again)."""
-    from wpt.io import cache as _cache
     v = np.ascontiguousarray(v, np.float64)
     f = np.ascontiguousarray(f, np.int64)
     tri_order = np.ascontiguousarray(tri_order, np.int64)
@@ -510,6 +508,8 @@ class SceneAccel:
 
     def upload(self, device="cpu"):
         """The :class:`wpt.accel.traverse.Accel` struct with the arrays on ``device``."""
+        # lazy: the BVH is built in numpy and only the upload needs Warp, so importing this
+        # module stays Warp-free
         import warp as wp
 
         from wpt.accel.traverse import Accel, Inst, Node, Tri, Walk
@@ -628,8 +628,6 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None, convex
     inst_lo = np.asarray([np.asarray(v, float).min(axis=0) for v, _ in meshes]).reshape(-1, 3)
     inst_hi = np.asarray([np.asarray(v, float).max(axis=0) for v, _ in meshes]).reshape(-1, 3)
     # top level: a BVH over the instance boxes, instances stored in its leaf order
-    from wpt.accel.bvh_binned import build_bvh_binned
-
     tlas = collapse(build_bvh_binned(inst_lo, inst_hi, 1))
     # one stack holds the top level's entries, one leaf's instance markers and an instance's
     # entries (wpt.accel.traverse._walk), each node writing up to WIDTH slots above the top
@@ -670,7 +668,6 @@ BUILDER_VERSION = 4
 def build_wide_cached(v: np.ndarray, f: np.ndarray) -> Wide:
     """:func:`build_wide`, memoized in wpt's disk cache (:mod:`wpt.io.cache`) by the bytes of
     (v, f): building a large mesh's BVH in numpy costs far more than loading it."""
-    from wpt.io import cache as _cache
     v = np.ascontiguousarray(v, np.float64)
     f = np.ascontiguousarray(f, np.int64)
 

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wpt.accel.layout import CONVEX_IN, CONVEX_OUT
+from wpt.io import cache as _cache
 
 #: the most triangles a pixel's list holds; beyond it the pixel's packets walk the BVH
 MAX_LIST = 24
@@ -316,8 +317,7 @@ def pixel_lists_cached(acc, origin, fwd, right, up, tan_half_x: float, width: in
     the kernel gets it (float32), the image size, the scene's triangles and instances and the
     package's sources (:func:`wpt._warp.source_digest`, so an edited build is rebuilt):
     building the lists costs far more than loading them."""
-    from wpt import _warp
-    from wpt.io import cache as _cache
+    from wpt import _warp  # lazy: wpt._warp imports Warp; the lists are built in numpy
     cam = np.asarray([*origin, *fwd, *right, *up, tan_half_x], np.float32)
     parts = [np.ascontiguousarray(x) for x in (acc.tri_a, acc.tri_b, acc.tri_c, acc.inst_tri0, acc.inst_offset,
                                                acc.inst_convex, acc.inst_ball, acc.inst_r_in)]

@@ -6,13 +6,9 @@ from typing import Any
 
 import warp as wp
 
+from wpt.core.bsdf.diffuse import lambda_o  # no microfacet lobe: Lambda(wo) is not needed
 from wpt.core.bsdf.material import P_BASE, KindFunctions, MaterialIds, MaterialKind, param3
 from wpt.core.shading import INV_PI, sample_uniform_hemisphere, uniform_hemisphere_pdf
-
-
-@wp.func
-def lambda_o(wo: Any, ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
-    return type(wo[0])(0.0)
 
 
 @wp.func

@@ -331,18 +331,25 @@ def _mesh_file(entry: dict, where: str, f: _File, base_dir: Path):
     return load_mesh(p, f"{f.shown}: {where}.file {rel!r} ({p})", translate, scale)
 
 
+def _typed_tables(data: dict, name: str, keys_by_type: dict, f: _File):
+    """(index, where, table, type) of each entry of the array of tables ``[[name]]``, its ``type``
+    one of ``keys_by_type`` and its keys those of that type."""
+    entries = data.get(name, [])
+    if not isinstance(entries, list):
+        raise f.err(f"'{name}' must be an array of tables ([[{name}]])")
+    for idx, entry in enumerate(entries):
+        where = f"{name}[{idx}]"
+        entry = f.table(entry, where)
+        if "type" not in entry:
+            raise f.err(f"missing key '{where}.type' (choose from: {', '.join(keys_by_type)})")
+        typ = f.string(entry["type"], f"{where}.type", tuple(keys_by_type))
+        f.check_keys(entry, keys_by_type[typ], where)
+        yield idx, where, entry, typ
+
+
 def _parse_objects(data: dict, f: _File, base_dir: Path, mat_names: list[str]) -> list[MeshObject]:
-    objs_v = data.get("objects", [])
-    if not isinstance(objs_v, list):
-        raise f.err("'objects' must be an array of tables ([[objects]])")
     objects: list[MeshObject] = []
-    for idx, o in enumerate(objs_v):
-        where = f"objects[{idx}]"
-        o = f.table(o, where)
-        if "type" not in o:
-            raise f.err(f"missing key '{where}.type' (choose from: {', '.join(_OBJECT_KEYS)})")
-        typ = f.string(o["type"], f"{where}.type", tuple(_OBJECT_KEYS))
-        f.check_keys(o, _OBJECT_KEYS[typ], where)
+    for idx, where, o, typ in _typed_tables(data, "objects", _OBJECT_KEYS, f):
         if "material" not in o:
             raise f.err(f"missing key '{where}.material'")
         mname = f.string(o["material"], f"{where}.material")
@@ -373,17 +380,8 @@ def _parse_objects(data: dict, f: _File, base_dir: Path, mat_names: list[str]) -
 
 
 def _parse_lights(data: dict, f: _File, base_dir: Path) -> list[AreaLight]:
-    lights_v = data.get("lights", [])
-    if not isinstance(lights_v, list):
-        raise f.err("'lights' must be an array of tables ([[lights]])")
     lights: list[AreaLight] = []
-    for idx, li in enumerate(lights_v):
-        where = f"lights[{idx}]"
-        li = f.table(li, where)
-        if "type" not in li:
-            raise f.err(f"missing key '{where}.type' (choose from: {', '.join(_LIGHT_KEYS)})")
-        typ = f.string(li["type"], f"{where}.type", tuple(_LIGHT_KEYS))
-        f.check_keys(li, _LIGHT_KEYS[typ], where)
+    for idx, where, li, typ in _typed_tables(data, "lights", _LIGHT_KEYS, f):
         if "radiance" not in li:
             raise f.err(f"missing key '{where}.radiance'")
         rad = f.vec3(li["radiance"], f"{where}.radiance", scalar_ok=True, nonneg=True)

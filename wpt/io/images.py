@@ -24,6 +24,7 @@ _INT32 = (-(2**31), 2**31 - 1)
 
 
 def _oiio():
+    # lazy: OpenImageIO is a heavy import, needed only when an image is read or written
     import OpenImageIO as oiio
 
     return oiio

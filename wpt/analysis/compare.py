@@ -26,6 +26,7 @@ every sphere grown by 10% (and the light); the sky is where they all see nothing
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -386,8 +387,6 @@ def heatmap_image(values: np.ndarray, vmin: float, vmax: float, stops: np.ndarra
 
 def flip_available() -> bool:
     """Whether NVIDIA's ``flip-evaluator`` package (import name ``flip_evaluator``) is installed."""
-    import importlib.util
-
     return importlib.util.find_spec("flip_evaluator") is not None
 
 
@@ -396,7 +395,7 @@ def flip_error_map(candidate: np.ndarray, reference: np.ndarray) -> tuple[np.nda
     conditions (67 pixels per degree) and exposure range. Negative radiance is clamped to 0
     (HDR-FLIP needs non-negative input). WptError if the package is missing or fails."""
     try:
-        import flip_evaluator
+        import flip_evaluator  # lazy: an optional package (the flip extra), needed only for the FLIP map
     except ImportError:
         raise WptError("FLIP needs the optional package flip-evaluator (pip install flip-evaluator)") from None
     ref = np.ascontiguousarray(np.maximum(np.asarray(reference, np.float32), 0.0))

@@ -24,6 +24,10 @@ import numpy as np
 
 from wpt.analysis.font import LABELS
 from wpt.errors import WptError
+from wpt.io import images as image_io
+from wpt.names import NDFS
+from wpt.scene import sphere_centers
+from wpt.scene.camera import camera_basis
 
 # --------------------------------------------------------------------------------------------
 # The sheet
@@ -87,9 +91,6 @@ def compose_sheet(images: Sequence[np.ndarray], row_labels: Sequence[str],
 def ladder_column_x(scene) -> list[float]:
     """Pixel columns of the centres of a ladder scene's bottom-row spheres (the renderer's pinhole
     camera), where the column labels go."""
-    from wpt.scene import sphere_centers
-    from wpt.scene.camera import camera_basis
-
     cam = scene.camera
     o, f, r, _u, tan_h = camera_basis(cam)
     xs = []
@@ -100,8 +101,6 @@ def ladder_column_x(scene) -> list[float]:
 
 
 def ndf_tag(ndfs: Sequence[str]) -> str:
-    from wpt.core.ndf import NDFS
-
     return "all" if list(ndfs) == list(NDFS) else "+".join(ndfs)
 
 
@@ -145,7 +144,6 @@ def write_contact_sheet(images: Sequence[np.ndarray], ndfs: Sequence[str], rough
     ``<stem>.png`` (labelled preview) into ``out``; returns both paths. ``roughness`` and
     ``column_x`` (pixel column of each roughness value) give the column labels; without them the
     sheet has row labels only."""
-    from wpt.io import images as image_io
     images = [np.asarray(im, dtype=np.float32) for im in images]
     if len(images) != len(ndfs):
         raise WptError(f"contact sheet: {len(images)} images for {len(ndfs)} NDFs")

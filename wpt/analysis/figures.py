@@ -18,7 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from wpt import scene as sc
 from wpt.errors import WptError
+from wpt.names import NDFS
 
 #: NDFs whose article ("unnormalized") forms ``wpt curves --unnormalized`` adds.
 UNNORMALIZED = ("phong", "gaussian")
@@ -33,8 +35,6 @@ PLOT_HINT = "pip install -e '.[plot]' gives the plot"
 
 def parse_single_roughness(text: str, what: str = "roughness") -> float:
     """One roughness value r in (0, 1] whose alpha = r**2 is a rough (non-mirror) lobe."""
-    from wpt import scene as sc
-
     values = sc.parse_roughness(str(text))
     if len(values) != 1:
         raise WptError(f"{what} {text!r}: give one value (e.g. 0.5)")
@@ -51,7 +51,7 @@ def parse_single_roughness(text: str, what: str = "roughness") -> float:
 def matplotlib_figure():
     """``(Figure, FigureCanvasAgg)`` classes, or None when matplotlib is not installed. Uses the
     object API (no pyplot), so no global backend state is touched."""
-    try:
+    try:  # lazy: matplotlib is optional (the plot extra) and a heavy import
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
     except ImportError:
@@ -61,6 +61,7 @@ def matplotlib_figure():
 
 def write_csv(path: str | os.PathLike, columns: Mapping[str, np.ndarray]) -> None:
     """A header row with the column names, then one row per sample (``%.9g``), written atomically."""
+    # lazy: `wpt --help` imports this module (heightfield's flags) and need not load wpt.io.images
     from wpt.io.images import write_atomic
 
     names = list(columns)
@@ -80,17 +81,16 @@ def read_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
 
 
 def save_figure(fig, canvas_cls, path: str | os.PathLike, dpi: int = 100) -> None:
-    from wpt.io.images import write_atomic
+    from wpt.io.images import write_atomic  # lazy: as in write_csv
 
     canvas_cls(fig)
     write_atomic(Path(path), lambda tmp: fig.savefig(str(tmp), dpi=dpi))
 
 
 def _ndf_colours(names: Sequence[str]) -> dict[str, str]:
-    from wpt.core.ndf import NDFS
-
     palette = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2")
-    return {n: palette[NDFS.index(n) % len(palette)] if n in NDFS else "#7f7f7f" for n in names}
+    order = list(NDFS)
+    return {n: palette[order.index(n) % len(palette)] if n in NDFS else "#7f7f7f" for n in names}
 
 
 # --------------------------------------------------------------------------------------------
@@ -110,6 +110,7 @@ def ndf_curves(ndfs: Sequence[str], roughness: float, samples: int = 721, unnorm
     """Columns ``theta_deg`` (``samples`` values evenly spaced over [-90, 90]), one per NDF with
     the renderer's D at alpha = roughness**2 (``wpt.ndf.get(name).d``), and with ``unnormalized``
     ``<name>_unnormalized`` for the NDFs of :data:`UNNORMALIZED` among ``ndfs``."""
+    # lazy: Warp (`wpt --help` imports this module for heightfield's flags)
     import wpt.ndf
     from wpt.core.ndf import phong
 
@@ -150,7 +151,7 @@ def plot_curves(path: str | os.PathLike, cols: Mapping[str, np.ndarray], ndfs: S
     mpl = matplotlib_figure()
     if mpl is None:
         return False
-    from wpt.core.ndf import phong
+    from wpt.core.ndf import phong  # lazy: Warp (`wpt --help` imports this module for heightfield's flags)
 
     Figure, Canvas = mpl
     alpha = roughness * roughness
@@ -294,6 +295,7 @@ def measure_ndf(sx: np.ndarray, sy: np.ndarray, bins: int) -> dict[str, np.ndarr
 def bin_average_d(ndf: str, alpha: float, edges_deg: np.ndarray, nodes: int = 8) -> np.ndarray:
     """(1/d omega) int_bin D d omega of a registered NDF (the renderer's Warp D in float64), by
     ``nodes``-point Gauss-Legendre in theta per bin: what :func:`measure_ndf` estimates."""
+    # lazy: Warp and the quadrature module stay out of `wpt --help` (which imports this module)
     import wpt.ndf
     from wpt.core.quadrature import gauss_legendre
 
@@ -320,7 +322,7 @@ def rel_l2(measured: np.ndarray, model: np.ndarray, domega: np.ndarray) -> float
 def fit_alpha(ndf: str, measured: np.ndarray, edges_deg: np.ndarray, domega: np.ndarray) -> float:
     """The alpha in [1e-3, 1] that minimizes the solid-angle weighted squared error between the
     measured D and the NDF's bin averages (bounded scalar least squares)."""
-    from scipy.optimize import minimize_scalar
+    from scipy.optimize import minimize_scalar  # lazy: scipy is a heavy import, needed only for the fit
 
     def loss(a):
         return float(np.sum(domega * (measured - bin_average_d(ndf, a, edges_deg)) ** 2))

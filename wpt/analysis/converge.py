@@ -51,17 +51,24 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
+from wpt import __version__
+from wpt import scene as sc
 from wpt.core.quadrature import gauss_legendre, reflect_h_grid
 from wpt.errors import WptError
-from wpt.io.outputs import roughness_tag
+from wpt.io import images as image_io
+from wpt.io.images import write_atomic
+from wpt.io.outputs import image_metadata, roughness_tag
 from wpt.names import MASKINGS, NDFS
+from wpt.scene import MAX_SEED
 from wpt.scene.camera import ray_sphere, subpixel_rays
 from wpt.scene.spec import Material, SceneSpec
 
@@ -92,7 +99,7 @@ def albedo_quadrature(ndf: str, alpha: float, masking: str, mu, *, n_phi: int = 
     mu = np.atleast_1d(np.asarray(mu, dtype=np.float64))
     if alpha < DELTA_ALPHA:
         return np.ones_like(mu)
-    from wpt import bsdf
+    from wpt import bsdf  # lazy: Warp; `wpt converge` checks its flags (and --plot-from draws) without it
     b = bsdf.make("conductor", ndf=ndf, alpha=float(alpha), masking=masking, fresnel="one", precision="float64")
     wos, wis, ws, idx = [], [], [], []
     for i, m in enumerate(np.clip(mu, 0.0, 1.0)):
@@ -146,7 +153,7 @@ class AlbedoTable:
 @functools.lru_cache(maxsize=256)
 def albedo_table(ndf: str, alpha: float, masking: str = "height-correlated", n: int = N_MU) -> AlbedoTable:
     """The tabulated E(mu) of the F = 1 conductor (see :class:`AlbedoTable`); cached per process."""
-    from scipy.interpolate import CubicSpline
+    from scipy.interpolate import CubicSpline  # lazy: scipy is a heavy import, needed only for the table
 
     v = np.linspace(0.0, 1.0, n)
     a = max(float(alpha), 1e-4)
@@ -171,8 +178,6 @@ class Sphere:
 
 def ladder_spheres(scene: SceneSpec) -> list[Sphere]:
     """The ladder's spheres (radius 1 at ``wpt.scene.sphere_centers``) with their materials."""
-    from wpt import scene as sc
-
     if scene.ladder is None:
         raise WptError(f"scene {scene.name!r} is not a roughness ladder")
     n, rows = len(scene.ladder.roughness), len(scene.ladder.rows)
@@ -422,6 +427,7 @@ class FurnaceRenderer:
 
     def __init__(self, scene: SceneSpec, *, threads: int | None = None, device: str = "cpu",
                  spp_stride: int | None = None):
+        # lazy: Warp; `wpt converge` checks its flags (and --plot-from draws) without it
         from wpt.render.renderer import Renderer
 
         self.scene = scene
@@ -459,7 +465,7 @@ def make_renderer(scene: SceneSpec, *, furnace: bool, threads: int | None = None
     """A :class:`FurnaceRenderer` for a furnace scene, else a plain :class:`wpt.render.renderer.Renderer`."""
     if furnace:
         return FurnaceRenderer(scene, threads=threads, device=device, spp_stride=spp_stride)
-    from wpt.render.renderer import Renderer
+    from wpt.render.renderer import Renderer  # lazy: Warp (as in FurnaceRenderer)
 
     return Renderer(scene, threads=threads, device=device, spp_stride=spp_stride)
 
@@ -541,8 +547,6 @@ def parse_spp_range(text: str) -> tuple[int, int]:
 
 def parse_reference(text: str) -> tuple[str, object]:
     """``furnace``, ``self:N`` (N >= 1) or the path of an existing image file."""
-    from pathlib import Path
-
     t = str(text).strip()
     if t == "furnace":
         return "furnace", None
@@ -562,8 +566,6 @@ def parse_reference(text: str) -> tuple[str, object]:
 
 def reference_seed(seed: int) -> int:
     """Seed of the ``self:N`` reference: seed + 1 (wrapping), so its noise is independent."""
-    from wpt.scene import MAX_SEED
-
     return seed + 1 if seed < MAX_SEED else 0
 
 
@@ -571,11 +573,6 @@ def self_reference(scene: SceneSpec, n: int, *, seed: int, out, threads: int, de
     """An ``n``-spp render of ``scene`` (the NDF's default sampler) with :func:`reference_seed`,
     cached in ``out`` as ``converge_self_<ndf>_<digest16>_<n>spp.exr`` (digest of the reference
     scene, which holds n and the seed) and reused when present."""
-    from pathlib import Path
-
-    from wpt import scene as sc
-    from wpt.io import images as image_io
-
     ref_scene = sc.with_render_settings(scene, spp=n, seed=reference_seed(seed))
     digest = sc.spec_digest(ref_scene)
     path = Path(out) / f"converge_self_{scene.ladder.ndf}_{digest[:16]}_{n}spp.exr"
@@ -588,8 +585,7 @@ def self_reference(scene: SceneSpec, n: int, *, seed: int, out, threads: int, de
             if log:
                 log(f"reference: reusing {path}")
             return image_reference(scene, img, "self", dict(info, reused=True))
-    from wpt.io.outputs import image_metadata
-    from wpt.render.renderer import Renderer
+    from wpt.render.renderer import Renderer  # lazy: Warp (as in FurnaceRenderer)
 
     if log:
         log(f"reference: rendering {n} spp of {scene.ladder.ndf} ({info['sampler']}, seed {ref_scene.seed}) "
@@ -605,8 +601,6 @@ def self_reference(scene: SceneSpec, n: int, *, seed: int, out, threads: int, de
 
 
 def ladder_for(ndf: str, roughness, sampler: str | None, *, masking: str, seed: int, spp: int, resolution):
-    from wpt import scene as sc
-
     s = sc.default_ladder(ndf, roughness, sampler=sampler, masking=masking, spp=spp, seed=seed)
     return sc.with_resolution(s, *resolution) if resolution else s
 
@@ -629,9 +623,6 @@ def run_study(*, ndfs, runs, skipped, roughness, masking, seed, steps, resolutio
               samplers=None) -> dict:
     """Run every (ndf, sampler) of ``runs`` progressively over ``steps`` against the reference
     and return the report (what the JSON holds)."""
-    from wpt import __version__
-    from wpt import scene as sc
-
     results, references = [], {}
     for ndf in ndfs:
         samplers = [s for n, s in runs if n == ndf]
@@ -714,8 +705,6 @@ def output_stem(report: dict, with_samplers: bool = False) -> str:
     elif kind == "self":
         parts.append(f"self{next(iter(report['references'].values()))['spp']}")
     else:
-        from pathlib import Path
-
         parts.append("ref-" + Path(next(iter(report["references"].values()))["path"]).stem)
     steps = report["spp_steps"]
     parts += [f"{steps[0]}-{steps[-1]}spp", f"s{report['seed']}", "x".join(str(v) for v in report["resolution"])]
@@ -740,11 +729,6 @@ def csv_text(report: dict) -> str:
 
 def write_outputs(out, stem: str, report: dict) -> list:
     """Write ``<stem>.csv``, ``<stem>.json`` and (with matplotlib) ``<stem>.png``; their paths."""
-    import json
-    from pathlib import Path
-
-    from wpt.io.images import write_atomic
-
     out = Path(out)
     csv, js, png = out / f"{stem}.csv", out / f"{stem}.json", out / f"{stem}.png"
     text = csv_text(report)
@@ -759,9 +743,6 @@ def write_outputs(out, stem: str, report: dict) -> list:
 
 
 def read_report(path) -> dict:
-    import json
-    from pathlib import Path
-
     p = Path(path)
     if not p.is_file():
         raise WptError(f"{p}: file not found")
@@ -821,15 +802,12 @@ _STYLE = {"vndf": ("C0", "o"), "dcos": ("C1", "s"), "cosine": ("C2", "^"), "unif
 def plot_report(path, report: dict) -> bool:
     """RMSE against seconds and against spp (log-log), one line per sampler, one row per NDF.
     False (nothing written) without matplotlib."""
-    from pathlib import Path
-
-    try:
+    try:  # lazy: matplotlib is optional (the plot extra) and a heavy import
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
         from matplotlib.ticker import NullFormatter
     except ImportError:
         return False
-    from wpt.io.images import write_atomic
 
     ndfs = [n for n in report["ndfs"] if any(r["ndf"] == n for r in report["results"])]
     fig = Figure(figsize=(10.0, 3.3 * len(ndfs) + 0.4), dpi=90)

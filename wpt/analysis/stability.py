@@ -42,6 +42,12 @@ from pathlib import Path
 
 import numpy as np
 
+from wpt import scene as sc
+from wpt.core.quadrature import composite_gl, reflect_h_grid
+from wpt.names import CONDUCTORS, MASKINGS, SAMPLERS, default_sampler, samplers_for
+from wpt.scene.camera import sphere_mask
+from wpt.scene.spec import Camera, Material
+
 ALPHAS = (0.0, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 0.1, 0.5, 1.0)
 COS = (1.0, 1.0 - 1e-7, 0.5, 1e-3, 1e-5, 1e-7, 0.0)
 U = (0.0, 2.0**-24, 0.5, 1.0 - 2.0**-24, 1.0)
@@ -355,12 +361,12 @@ def run_ndf(op, name, alpha, a=None, b=None, u=None, sampler="dcos", precision="
     """:func:`wpt.core.runner.run_ndf` with an explicit table row (``row`` None: the NDF's own float64
     row), so that float32 and float64 can be fed the *same* float32-rounded table. The same
     kernel (``wpt.core.runner.ndf_kernel``), launched the same way."""
+    # lazy: Warp-backed; importing this module (its summaries and reports) stays numpy-only
     import warp as wp
 
     from wpt import _warp
     from wpt.core import runner as api
     from wpt.core.ndf import NDFS, table_row
-    from wpt.names import SAMPLERS
 
     if row is None:
         row = table_row(name, float(alpha))
@@ -381,13 +387,13 @@ def run_ndf(op, name, alpha, a=None, b=None, u=None, sampler="dcos", precision="
 
 
 def _ndf_row32(name, alpha):
-    from wpt.core.ndf import table_row
+    from wpt.core.ndf import table_row  # lazy: Warp (as in run_ndf)
     return f32(table_row(name, float(alpha)))
 
 
 def ndf_cells(name, alpha, inp: Inputs, samplers, rng, cond_tol=COND_TOL, k=PERTURBATIONS) -> list[dict]:
     """D, Lambda, G1 and, per microfacet sampler, pdf, sample and the pdf at the samples."""
-    from wpt.core.shading import LAMBDA_MAX
+    from wpt.core.shading import LAMBDA_MAX  # lazy: Warp (as in run_ndf)
 
     row = _ndf_row32(name, alpha)
     cells = []
@@ -528,16 +534,13 @@ _ROWS: dict = {}
 
 
 def _material(kind, ndf, alpha, sampler, masking, fresnel="conductor"):
-    from wpt.names import CONDUCTORS
-    from wpt.scene.spec import Material
-
     eta, k = CONDUCTORS["gold"]
     return Material(kind=kind, ndf=ndf, alpha=alpha, sampler=sampler, masking=masking, fresnel=fresnel,
                     eta=tuple(f32(eta)), k=tuple(f32(k)), base=tuple(f32((0.8, 0.8, 0.8))), coat_ior=1.5)
 
 
 def _material_row(kind, ndf, alpha, masking, sampler):
-    from wpt.core.bsdf import material_row
+    from wpt.core.bsdf import material_row  # lazy: Warp (as in run_ndf)
 
     key = (kind, ndf, alpha, masking)
     if key not in _ROWS:
@@ -547,6 +550,7 @@ def _material_row(kind, ndf, alpha, masking, sampler):
 
 def _record(kind, ndf, alpha, sampler, masking):
     """(ids, params) of a gold conductor or a plastic of base 0.8 (coat IOR 1.5)."""
+    # lazy: Warp (as in run_ndf)
     from wpt.core.bsdf import material_records
     from wpt.core.ndf import NDFS
 
@@ -557,6 +561,7 @@ def bsdf_cells(kind, name, sampler, masking, alpha, inp: Inputs, rng, cond_tol=C
                with_eval=True) -> list[dict]:
     """eval and pdf on (wo, wi) pairs (direct and reflected about a grid normal), sample
     direction and weight on (wo, u)."""
+    # lazy: Warp (as in run_ndf)
     from wpt.core import runner as api
     from wpt.core.shading import DELTA_ALPHA
 
@@ -661,8 +666,7 @@ def normalization(ndfs, alphas) -> list[dict]:
     """int D cos dw - 1 per NDF and alpha: 2 pi int D(theta) cos sin dtheta (isotropic; D at
     azimuth 0 and 2) by composite Gauss-Legendre in theta, of the float64 and the float32 D.
     ``quad_err`` compares two rules (32 and 48 nodes per piece)."""
-    import wpt.ndf
-    from wpt.core.quadrature import composite_gl
+    import wpt.ndf  # lazy: Warp (as in run_ndf)
 
     out = []
     for name in ndfs:
@@ -693,8 +697,6 @@ def _albedo_nodes(mu, alpha, masking, order=32, nphi=24):
     :func:`wpt.core.quadrature.reflect_h_grid` (``order`` nodes per theta panel, ``nphi`` per
     azimuth cell), wi = reflect(wo, wm) and weights w with E(mu) = sum w eval(wo, wi): w includes
     the Jacobian 4 (wo.wm)."""
-    from wpt.core.quadrature import reflect_h_grid
-
     theta_o = math.acos(mu)
     wm, w = reflect_h_grid(theta_o, alpha, nphi, n_theta=order, masking=masking)
     wo = np.array([math.sin(theta_o), 0.0, mu])
@@ -711,10 +713,10 @@ def albedo(ndfs, maskings, alphas, mus) -> list[dict]:
     difference is float32 arithmetic, E64r - E64 is float32 *direction* rounding, which breaks the
     quadrature at grazing mu_o where wi is nearly -wo (see :data:`ALBEDO_MU32`). ``quad_err``
     compares two rules. One kernel launch per rule and precision."""
+    # lazy: Warp (as in run_ndf)
     from wpt.core import runner as api
     from wpt.core.bsdf import material_records
     from wpt.core.ndf import NDFS, table_row
-    from wpt.names import default_sampler
 
     out = []
     mus = [f32s(m) for m in mus if f32s(m) > 0]
@@ -750,8 +752,6 @@ def albedo(ndfs, maskings, alphas, mus) -> list[dict]:
 
 
 def bsdf_samplers(name, samplers=None):
-    from wpt.names import samplers_for
-
     return [s for s in samplers_for(name) if samplers is None or s in samplers]
 
 
@@ -759,8 +759,7 @@ def run_sweep(ndfs=None, samplers=None, maskings=None, kinds=KINDS, grid: Grid =
               cond_tol=COND_TOL, seed=0, progress=None) -> dict:
     """The whole grid sweep plus the normalization and albedo quadratures; see the module
     docstring. ``samplers``/``maskings`` None: all. Returns a JSON-serializable dict."""
-    import wpt.ndf
-    from wpt.names import MASKINGS
+    import wpt.ndf  # lazy: Warp (as in run_ndf)
 
     t0 = time.perf_counter()
     ndfs = list(ndfs or wpt.ndf.NDFS)
@@ -820,7 +819,7 @@ RENDER_ROUGHNESS = (0.0, 1e-4, 0.01, 1.0)
 
 def first_rough_roughness() -> float:
     """The smallest roughness r whose alpha = r^2 is not a delta lobe in float64 and float32."""
-    from wpt.core.shading import DELTA_ALPHA
+    from wpt.core.shading import DELTA_ALPHA  # lazy: Warp (as in run_ndf)
 
     r = math.sqrt(DELTA_ALPHA)
     while r * r < DELTA_ALPHA or np.float32(r * r) < np.float32(DELTA_ALPHA):
@@ -848,8 +847,6 @@ def _image_stats(res, scene) -> dict:
 
 def _sphere_mean(res, scene, center, radius=1.0):
     """Mean luminance of a sphere's shrunk mask and its standard error (from the per-pixel variance)."""
-    from wpt.scene.camera import sphere_mask
-
     mask = sphere_mask(scene.camera, center, radius)
     n = int(np.count_nonzero(mask))
     if n == 0:
@@ -866,9 +863,6 @@ def grazing_scene(ndf, sampler, *, roughness=RENDER_ROUGHNESS, ground_roughness=
     """The ladder seen from just above its ground, looking along it (-z); the ground is a gold
     conductor of the NDF at ``ground_roughness`` (the diffuse material stays in the list, so the
     scene uses the ladder's kernel)."""
-    from wpt import scene as sc
-    from wpt.scene.spec import Camera
-
     s = sc.default_ladder(ndf, roughness, sampler=sampler, spp=spp, seed=seed)
     ground = sc.ladder_material("gold", ndf, ground_roughness, sampler, "height-correlated", name="ground_metal")
     materials = s.materials + (ground,)
@@ -887,8 +881,8 @@ def render_checks(ndfs=None, *, roughness=RENDER_ROUGHNESS, resolution=(128, 64)
     microfacet sampler, and the delta rung (r = 0) against r = 1e-3 (alpha = 1e-6, also a delta
     lobe: must be identical) and against the first rough rung (alpha = 1e-3): single-sphere
     ladders, so only the material differs."""
+    # lazy: Warp (as in run_ndf)
     import wpt.ndf
-    from wpt import scene as sc
     from wpt.render.renderer import render
 
     ndfs = list(ndfs or wpt.ndf.NDFS)

@@ -81,4 +81,4 @@ def test_no_library_module_imports_the_cli():
 
 def test_the_import_walk_sees_function_local_imports():
     graph = package_imports()
-    assert "wpt.accel.build" in graph["wpt.render.renderer"]  # imported inside Renderer._upload_surfaces
+    assert "wpt.accel.traverse" in graph["wpt.accel.build"]  # imported inside SceneAccel.upload

@@ -25,9 +25,10 @@ Integrator (unidirectional path tracing, like Mitsuba 3's ``path``):
   this changes which surface a ray hits.
 The estimator is unbiased; a sample whose value is not finite is dropped and counted.
 
-Sample ``s`` of pixel ``p`` draws from its own stream ``rand_init(seed, p * spp_stride + s)`` in a
-fixed order (camera jitter; per vertex: the light sample's three numbers where NEE runs, the BSDF
-sample's two, the roulette's one), so an image does not depend on threads or launch chunks.
+Sample ``s`` of pixel ``p`` draws from its own stream (:func:`sample_stream`: ``seed`` and the key
+``p * spp_stride + s``) in a fixed order (camera jitter; per vertex: the light sample's three
+numbers where NEE runs, the BSDF sample's two, the roulette's one), so an image does not depend on
+threads or launch chunks.
 """
 
 from __future__ import annotations
@@ -171,7 +172,8 @@ def surface_frame(surf: Surfaces, face: int, u: float, v: float, rd: wp.vec3):
     replaced by ng where it faces away from the ray."""
     ng = surf.face_shade[face, 3]
     nf = ng
-    ns = wp.normalize(surf.face_shade[face, 0] * u + surf.face_shade[face, 1] * v + surf.face_shade[face, 2] * (1.0 - u - v))
+    ns = wp.normalize(surf.face_shade[face, 0] * u + surf.face_shade[face, 1] * v
+                      + surf.face_shade[face, 2] * (1.0 - u - v))
     if wp.dot(ng, rd) > 0.0:
         ng = -ng
         ns = -ns

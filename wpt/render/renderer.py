@@ -137,10 +137,10 @@ class Renderer:
     def _upload(self):
         s, dev = self.scene, self.device
         geo = _scene_geometry(s)
+        self.cam = _camera(s)
         self.acc, self.surf = self._upload_surfaces(geo)
         self.mats = _upload_materials(s.materials, self.config[0], dev)
         self.lights = _upload_lights(geo, s.env_radiance, dev)
-        self.cam = _camera(s)
         self.cam_struct = _camera_struct(self.cam, self.width, self.height)
         self.film = Film()
         self.film.accum = self.accum = wp.zeros(self.npix, dtype=wp.vec3, device=dev)
@@ -183,7 +183,7 @@ class Renderer:
         span = np.array([[0, -1]], np.int32)
         cand = np.zeros(1, CAND_DTYPE)
         if self.accel == "wpt" and CAMERA_PACKETS and CAMERA_LISTS:
-            self.pixel_lists = pl = pixel_lists_cached(self.accel_data, *_camera(self.scene), self.width, self.height)
+            self.pixel_lists = pl = pixel_lists_cached(self.accel_data, *self.cam, self.width, self.height)
             span, cand = pl.span, (pl.cand if len(pl.cand) else cand)
         elif self.accel == "wpt" and CAMERA_PACKETS:
             span = np.tile(span, (self.npix, 1))

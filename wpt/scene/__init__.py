@@ -16,7 +16,6 @@ Geometry conventions (the renderer relies on them):
   (``np.add.at``), because trimesh drops normals stored in files.
 """
 
-from wpt.names import MASKINGS as MASKING_ABBREV  # noqa: F401 (file-name tags of the maskings)
 from wpt.scene.files import (  # noqa: F401
     CAMERA_DEFAULTS,
     is_ladder_file,

@@ -307,10 +307,11 @@ def test_scene_file_via_cli(tmp_path, capsys, fake_render):
                       "--ndf", "beckmann,ggx", "--out", str(tmp_path)], capsys)
     assert rc == 0
     names = [Path(p).name for p in out.splitlines()]
-    assert names == ["furnace_beckmann_vndf_hc_2spp_s0_16x16.exr", "furnace_beckmann_vndf_hc_2spp_s0_16x16.png",
-                     "furnace_ggx_vndf_hc_2spp_s0_16x16.exr", "furnace_ggx_vndf_hc_2spp_s0_16x16.png",
-                     "sheet_furnace_beckmann+ggx_vndf_hc_2spp_s0_16x16.exr",
-                     "sheet_furnace_beckmann+ggx_vndf_hc_2spp_s0_16x16.png"]
+    tag = outputs.file_tag((SCENES / "furnace.toml").read_bytes())  # the file's digest: see test_faults_render
+    assert names == [f"furnace-{tag}_beckmann_vndf_hc_2spp_s0_16x16.exr", f"furnace-{tag}_beckmann_vndf_hc_2spp_s0_16x16.png",
+                     f"furnace-{tag}_ggx_vndf_hc_2spp_s0_16x16.exr", f"furnace-{tag}_ggx_vndf_hc_2spp_s0_16x16.png",
+                     f"sheet_furnace-{tag}_beckmann+ggx_vndf_hc_2spp_s0_16x16.exr",
+                     f"sheet_furnace-{tag}_beckmann+ggx_vndf_hc_2spp_s0_16x16.png"]
     _, meta = image_io.read_exr(tmp_path / names[0])
     assert meta["wpt:scene"] == str(SCENES / "furnace.toml") and meta["wpt:material"] == "white"
     assert meta["wpt:roughness"] == "0.7" and meta["wpt:rows"] == "none"
@@ -321,7 +322,8 @@ def test_ladder_scene_file_same_as_default(tmp_path, capsys, fake_render):
     run(["render", "--scene", str(SCENES / "ladder.toml"), *TINY_ARGS, "--out", str(tmp_path / "b")], capsys)
     a, b = fake_render
     assert sc.spec_digest(a["scene"]) == sc.spec_digest(b["scene"])
-    assert files_in(tmp_path / "a") == files_in(tmp_path / "b")
+    tag = outputs.file_tag((SCENES / "ladder.toml").read_bytes())  # names differ only by the file's tag
+    assert files_in(tmp_path / "a") == [n.replace(f"ladder-{tag}_", "ladder_") for n in files_in(tmp_path / "b")]
 
 
 def test_interrupt_writes_nothing(tmp_path, capsys, fake_render, monkeypatch):

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import errno
 import importlib
+import io
 import os
 import sys
 from collections.abc import Sequence
@@ -43,8 +45,56 @@ def _command_modules():
     return [importlib.import_module(f"wpt.cli.{name}") for name in COMMANDS]
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors (a bad type, an unknown flag) are the one line
+    ``wpt: error: ...`` and exit status 2, like every other user error; sub-parsers inherit it."""
+
+    def error(self, message):
+        command = self.prog.removeprefix("wpt").strip()
+        hint = f" (see 'wpt {command} --help')" if command else " (see 'wpt --help')"
+        self.exit(EXIT_USAGE, f"wpt: error: {' '.join(message.split())}{hint}\n")
+
+
+class _ForgivingStdout(io.TextIOBase):
+    """Standard output that a closed pipe (``wpt render ... | head -n 1``) or a full device
+    (``> /dev/full``) cannot stop: the work goes on and its files are written; the first failure
+    is kept (and later output dropped) for :func:`main` to report."""
+
+    def __init__(self, stream):
+        self.stream, self.failure = stream, None
+
+    def _guard(self, call, *args):
+        if self.failure is None:
+            try:
+                return call(*args)
+            except OSError as exc:  # BrokenPipeError included
+                self.failure = exc
+        return None
+
+    def write(self, text):
+        self._guard(self.stream.write, text)
+        return len(text)
+
+    def flush(self):
+        self._guard(self.stream.flush)
+
+    def isatty(self):
+        return bool(self._guard(self.stream.isatty))
+
+
+def _stdout_status(out: _ForgivingStdout, code: int) -> int:
+    """``code``, unless standard output failed: a closed pipe ends quietly (as Unix tools do), any
+    other failure is one line on stderr and exit status 2."""
+    out.flush()
+    exc = out.failure
+    if exc is None or exc.errno == errno.EPIPE:
+        return code
+    print(f"wpt: error: standard output: cannot write ({exc.strerror or exc})", file=sys.stderr)
+    return code or EXIT_USAGE
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="wpt",
         description="A microfacet path tracer written with NVIDIA Warp kernels.",
         formatter_class=_Formatter,
@@ -58,6 +108,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one ``wpt`` command line; the exit status. Standard output's failures (see
+    :class:`_ForgivingStdout`) neither stop the command nor raise."""
+    real_stdout = sys.stdout
+    sys.stdout = out = _ForgivingStdout(real_stdout)
+    try:
+        return _stdout_status(out, _main(argv))
+    finally:
+        sys.stdout = real_stdout
+
+
+def _main(argv: Sequence[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     try:

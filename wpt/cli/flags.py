@@ -77,7 +77,11 @@ def parse_ndfs(text: str) -> list[str]:
 
 
 def check_out_dir(out: Path) -> None:
-    """Create ``out`` and prove it is writable by writing and deleting a probe file."""
+    """Create ``out``, prove it is writable by writing and deleting a probe file (removed in
+    every case, a full disk's included), and remove the temporary files a killed run left there
+    (:func:`wpt.io.atomic.remove_stale_temporaries`)."""
+    from wpt.io.atomic import remove_stale_temporaries
+
     try:
         out.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
@@ -88,10 +92,34 @@ def check_out_dir(out: Path) -> None:
         raise WptError(f"output folder '{out}' exists and is not a folder")
     probe = out / f".wpt-probe-{os.getpid()}"
     try:
-        probe.write_bytes(b"probe")
-        probe.unlink()
+        with open(probe, "wb") as f:
+            f.write(b"probe")
+            f.flush()
+            os.fsync(f.fileno())
     except OSError as exc:
         raise WptError(f"output folder '{out}' is not writable ({exc.strerror or exc})") from None
+    finally:
+        try:
+            probe.unlink()
+        except OSError:
+            pass
+    remove_stale_temporaries(out)
+
+
+def check_name_lengths(out: Path, names) -> None:
+    """Each output file name, and the temporary name it is first written under, fits the output
+    folder's file system (checked before any work starts)."""
+    from wpt.io.atomic import temp_path
+
+    try:
+        limit = os.pathconf(out, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        limit = 255
+    for name in names:
+        longest = len(temp_path(out / name).name.encode())
+        if longest > limit:
+            raise WptError(f"output file name '{name}' is too long for '{out}' ({longest} bytes with its "
+                           f"temporary prefix and suffix; the limit is {limit})")
 
 
 def init_warp_quietly() -> None:

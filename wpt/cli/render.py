@@ -19,6 +19,7 @@ from wpt.cli.flags import (
     SAMPLER_NAMES_HELP,
     _add,
     check_device,
+    check_name_lengths,
     check_out_dir,
     init_warp_quietly,
     parse_list,
@@ -26,7 +27,9 @@ from wpt.cli.flags import (
     parse_resolution,
 )
 from wpt.errors import WptError
-from wpt.io.outputs import image_metadata, output_stem, unique
+from wpt.limits import check_render_size
+from wpt.io.atomic import together
+from wpt.io.outputs import file_tag, image_metadata, output_stem, unique
 
 
 def add_parser(sub, formatter_class) -> None:
@@ -137,10 +140,20 @@ def _plan(args) -> tuple[list, dict]:
         material = ",".join(m.name for m in first.materials)
     if resolution is not None:
         scenes = [sc.with_resolution(s, *resolution) for s in scenes]
+    check_render_size(first.camera.width if resolution is None else resolution[0],
+                      first.camera.height if resolution is None else resolution[1])
 
     out = Path(args.out)
-    stems = [output_stem(s, resolution) for s in scenes]
+    tag = None if args.scene is None else file_tag(Path(args.scene).read_bytes())
+    stems = [output_stem(s, resolution, tag) for s in scenes]
+    if len(scenes) > 1:
+        from wpt.analysis.sheet import sheet_stem
+
+        stems_written = [*stems, sheet_stem(stems, scenes)]
+    else:
+        stems_written = stems
     check_out_dir(out)
+    check_name_lengths(out, [f"{st}{ext}" for st in stems_written for ext in (".exr", ".png")])
     return list(zip(scenes, stems)), dict(label=label, material=material, threads=threads, out=out)
 
 
@@ -171,8 +184,9 @@ def run(args) -> int:
             )
             exr = info["out"] / f"{stem}.exr"
             png = info["out"] / f"{stem}.png"
-            image_io.write_exr(exr, image, meta)
-            image_io.write_png_preview(png, image)
+            with together():  # the EXR and its preview appear together, or neither
+                image_io.write_exr(exr, image, meta)
+                image_io.write_png_preview(png, image)
             for p in (exr, png):
                 written.append(str(p))
                 print(p, flush=True)
@@ -180,8 +194,10 @@ def run(args) -> int:
         if len(plan) > 1:  # several NDFs: one contact sheet of all rows (see wpt.analysis.sheet)
             from wpt.analysis.sheet import write_render_sheet
 
-            for p in write_render_sheet([s for s, _ in plan], [st for _, st in plan], [im for im, _ in rendered],
-                                        [m for _, m in rendered], info["out"]):
+            with together():
+                sheet = write_render_sheet([s for s, _ in plan], [st for _, st in plan], [im for im, _ in rendered],
+                                           [m for _, m in rendered], info["out"])
+            for p in sheet:
                 written.append(str(p))
                 print(p, flush=True)
     except KeyboardInterrupt:

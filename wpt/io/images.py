@@ -1,7 +1,8 @@
 """EXR and PNG files. The only module that imports OpenImageIO.
 
-Files are written to a temporary name in the destination folder and moved into place with
-``os.replace`` only when complete, so an interrupted write never leaves a half-written file.
+Files are written atomically (:mod:`wpt.io.atomic`): to a temporary name in the destination
+folder, read back and compared with the pixels meant (OpenImageIO does not report a write that a
+full disk cut short), synced and moved into place, so no half-written file ever has its name.
 
 Metadata values: ``str`` is stored as a string, ``int`` as an int attribute; everything else
 (floats included: OpenImageIO would store them as float32, and it silently drops doubles) is
@@ -11,7 +12,6 @@ stored as its ``repr`` string. OpenImageIO drops empty strings, so do not rely o
 from __future__ import annotations
 
 import os
-import secrets
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from wpt.errors import WptError
+from wpt.io.atomic import write_atomic
 
 _INT32 = (-(2**31), 2**31 - 1)
 
@@ -35,33 +36,6 @@ def _check_rgb(rgb: np.ndarray, path) -> np.ndarray:
     if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] == 0 or a.shape[1] == 0:
         raise WptError(f"{path}: image must have shape (H, W, 3) (got {a.shape})")
     return np.ascontiguousarray(a, dtype=np.float32)
-
-
-def _temp_path(path: Path) -> Path:
-    # A unique hidden name in the same folder (so os.replace is atomic) that keeps the
-    # extension (OpenImageIO picks the format from it); created by the writer with the
-    # usual permissions.
-    tag = f"{os.getpid()}-{secrets.token_hex(4)}"
-    return path.with_name(f".{path.stem}.{tag}.tmp{path.suffix}")
-
-
-def write_atomic(path: str | os.PathLike, writer) -> None:
-    """Write ``path`` through ``writer(tmp)`` on a temporary file in the same folder, then
-    os.replace it into place: readers never see a half-written file, and on any error
-    (Ctrl-C included) the temporary file is removed. OSError becomes a one-line WptError."""
-    path = Path(path)
-    tmp = _temp_path(path)
-    try:
-        writer(tmp)
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise WptError(f"{path}: cannot write ({exc.strerror or exc})") from None
-    finally:
-        # On success tmp no longer exists; on any error (KeyboardInterrupt included) remove it.
-        try:
-            tmp.unlink()
-        except FileNotFoundError:
-            pass
 
 
 def _write_image(tmp: Path, final: Path, pixels: np.ndarray, fmt, attributes: Mapping[str, Any]) -> None:
@@ -83,6 +57,28 @@ def _write_image(tmp: Path, final: Path, pixels: np.ndarray, fmt, attributes: Ma
             raise WptError(f"{final}: write failed on close ({out.geterror() or oiio.geterror()})")
 
 
+def _reads_back(tmp: Path, pixels: np.ndarray) -> bool:
+    """Whether the image file ``tmp`` decodes to exactly ``pixels``."""
+    oiio = _oiio()
+    inp = oiio.ImageInput.open(str(tmp))
+    if inp is None:
+        oiio.geterror()  # clear the message: the caller reports the failed write
+        return False
+    try:
+        got = inp.read_image(oiio.FLOAT if pixels.dtype == np.float32 else oiio.UINT8)
+    finally:
+        inp.close()
+    if got is None:
+        return False
+    got = np.asarray(got).reshape(pixels.shape)
+    return bool(np.array_equal(got, pixels, equal_nan=pixels.dtype.kind == "f"))
+
+
+def _write_checked(path: Path, pixels: np.ndarray, fmt, attributes: Mapping[str, Any]) -> None:
+    write_atomic(path, lambda tmp: _write_image(tmp, path, pixels, fmt, attributes),
+                 verify=lambda tmp: _reads_back(tmp, pixels))
+
+
 def _metadata_value(key: str, value: Any):
     if isinstance(value, bool):
         return str(value)
@@ -100,7 +96,7 @@ def write_exr(path: str | os.PathLike, rgb: np.ndarray, metadata: Mapping[str, A
     attrs: dict[str, Any] = {"compression": "zip"}
     for key, value in (metadata or {}).items():
         attrs[str(key)] = _metadata_value(str(key), value)
-    write_atomic(path, lambda tmp: _write_image(tmp, path, pixels, _oiio().FLOAT, attrs))
+    _write_checked(path, pixels, _oiio().FLOAT, attrs)
 
 
 def _open_image(oiio, path: Path):
@@ -154,7 +150,7 @@ def write_png_preview(path: str | os.PathLike, rgb: np.ndarray) -> None:
     """Write an 8-bit sRGB PNG preview of a linear RGB image (clamped to [0, 1]), atomically."""
     path = Path(path)
     pixels = np.ascontiguousarray(to_srgb8(_check_rgb(rgb, path)))
-    write_atomic(path, lambda tmp: _write_image(tmp, path, pixels, _oiio().UINT8, {}))
+    _write_checked(path, pixels, _oiio().UINT8, {})
 
 
 def read_rgb(path: str | os.PathLike) -> tuple[np.ndarray, dict[str, Any]]:
@@ -194,4 +190,4 @@ def write_png_rgb8(path: str | os.PathLike, pixels: np.ndarray) -> None:
     if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] != 3 or a.shape[0] == 0 or a.shape[1] == 0:
         raise WptError(f"{path}: PNG pixels must be uint8 of shape (H, W, 3) (got {a.dtype} {a.shape})")
     a = np.ascontiguousarray(a)
-    write_atomic(path, lambda tmp: _write_image(tmp, path, a, _oiio().UINT8, {}))
+    _write_checked(path, a, _oiio().UINT8, {})

@@ -41,16 +41,25 @@ def unique(items) -> list:
     return out
 
 
-def output_stem(scene, resolution: tuple[int, int] | None) -> str:
-    """A file name (without extension) that says what the image holds."""
+def file_tag(data: bytes) -> str:
+    """The first 6 hex digits of the SHA-256 of a scene file's bytes."""
+    return hashlib.sha256(data).hexdigest()[:6]
+
+
+def output_stem(scene, resolution: tuple[int, int] | None, file_tag: str | None = None) -> str:
+    """A file name (without extension) that says what the image holds. A scene read from a file
+    carries that file's :func:`file_tag` after its name, so that two files with the same stem
+    (``a/room.toml``, ``b/room.toml``) never overwrite each other's images, while the same file
+    rendered again keeps its names."""
     micro = [m for m in scene.materials if m.kind != "diffuse"]
+    name = scene.name if file_tag is None else f"{scene.name}-{file_tag}"
     if scene.ladder is not None:
         from wpt.scene import ladder_row_materials  # lazily: the CLI starts without numpy
 
         row_mats = unique(ladder_row_materials(scene))
-        parts = [scene.name, scene.ladder.ndf, roughness_tag(scene.ladder.roughness), "-".join(row_mats)]
+        parts = [name, scene.ladder.ndf, roughness_tag(scene.ladder.roughness), "-".join(row_mats)]
     else:
-        parts = [scene.name]
+        parts = [name]
         if micro:
             parts.append("+".join(unique(m.ndf for m in micro)))
     if micro:

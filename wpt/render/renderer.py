@@ -47,6 +47,32 @@ _kernel_cache: dict = {}
 _kernel_lock = threading.Lock()
 
 
+def passes(s_begin: int, s_end: int):
+    """The passes [a, b) of samples [s_begin, s_end): cut at every multiple of PASS_SPP."""
+    a = s_begin
+    while a < s_end:
+        b = min(PASS_SPP * (a // PASS_SPP + 1), s_end)
+        yield a, b
+        a = b
+
+
+def pass_count(s_begin: int, s_end: int) -> int:
+    """How many passes :func:`passes` yields."""
+    if s_end <= s_begin:
+        return 0
+    return (s_end - 1) // PASS_SPP - s_begin // PASS_SPP + 1
+
+
+def _wait_interruptibly(future, poll_seconds: float = 0.1) -> None:
+    """Wait for ``future`` in short steps, so that Ctrl-C reaches the waiting main thread."""
+    while True:
+        try:
+            future.result(timeout=poll_seconds)
+            return
+        except TimeoutError:
+            continue
+
+
 @dataclass
 class RenderResult:
     """A rendered image (H, W, 3) float32 linear radiance, with timings and diagnostics."""
@@ -200,16 +226,15 @@ class Renderer:
                   inputs=[self.acc, self.surf, self.mats, self.lights, self.cam_struct, self.film, pas])
 
     def add_samples(self, s_begin: int, s_end: int, progress=None):
-        """Accumulate samples [s_begin, s_end) of every pixel (in passes of PASS_SPP)."""
+        """Accumulate samples [s_begin, s_end) of every pixel (in passes of PASS_SPP). The passes
+        are generated as they are launched, so memory does not grow with the sample count."""
         if s_begin != self.spp_done:
             raise ValueError(f"samples must be added in order: have {self.spp_done}, asked from {s_begin}")
         if s_end > self.spp_stride:
             raise ValueError(f"spp_stride {self.spp_stride} is smaller than the samples asked ({s_end})")
         t0 = time.perf_counter()
         chunks = [(o, min(CHUNK_PIXELS, self.npix - o)) for o in range(0, self.npix, CHUNK_PIXELS)]
-        cuts = sorted({s_begin, s_end, *range(PASS_SPP * (s_begin // PASS_SPP + 1), s_end, PASS_SPP)})
-        passes = list(zip(cuts[:-1], cuts[1:]))
-        total = len(passes) * len(chunks)
+        total = pass_count(s_begin, s_end) * len(chunks)
         done = [0]
         lock = threading.Lock()
 
@@ -221,9 +246,9 @@ class Renderer:
                     done[0] += 1
                     progress(done[0], total)
 
-        jobs = [(p, c) for p in passes for c in chunks]
+        jobs = ((p, c) for p in passes(s_begin, s_end) for c in chunks)
         if self.device != "cpu":
-            for a, b in passes:
+            for a, b in passes(s_begin, s_end):
                 self._launch(0, self.npix, a, b)
             wp.synchronize_device(self.device)
         elif self.threads == 1:
@@ -239,18 +264,24 @@ class Renderer:
         between passes: a thread takes the next job and runs it once that chunk's previous pass
         is done (nearly always already; that keeps each pixel's sum in pass order, so the image
         does not depend on the thread count), so threads idle only at the end of the call, not
-        at the end of every pass. A failed launch stops the others and is raised."""
+        at the end of every pass. A failed launch, or Ctrl-C in the waiting main thread, stops
+        the others after their current chunk, and is raised."""
         lock = threading.Lock()
         cond = threading.Condition()
         done = [0] * n_chunks  # passes finished per chunk
         failed = []
         queue = iter(enumerate(jobs))
 
+        def stop(exc):
+            with cond:
+                failed.append(exc)
+                cond.notify_all()
+
         def worker():
             while True:
                 with lock:
-                    item = next(queue, None)
-                if item is None or failed:
+                    item = None if failed else next(queue, None)
+                if item is None:
                     return
                 i, job = item
                 c, p = i % n_chunks, i // n_chunks
@@ -261,17 +292,20 @@ class Renderer:
                 try:
                     work(job)
                 except BaseException as exc:  # noqa: BLE001 - handed to the caller below
-                    with cond:
-                        failed.append(exc)
-                        cond.notify_all()
+                    stop(exc)
                     return
                 with cond:
                     done[c] += 1
                     cond.notify_all()
 
         with ThreadPoolExecutor(self.threads) as pool:
-            for f in [pool.submit(worker) for _ in range(self.threads)]:
-                f.result()
+            futures = [pool.submit(worker) for _ in range(self.threads)]
+            try:
+                for f in futures:
+                    _wait_interruptibly(f)
+            except KeyboardInterrupt as exc:
+                stop(exc)  # the workers return after their current chunk; the pool's exit joins them
+                raise
         if failed:
             raise failed[0]
 

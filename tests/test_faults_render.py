@@ -279,3 +279,9 @@ def test_scene_files_with_the_same_stem_keep_their_own_outputs(tmp_path, capsys)
         assert rc == 0, err
     names = sorted(os.listdir(out))
     assert len(names) == 4 and all(n.startswith("furnace-") for n in names)
+
+
+def test_thread_count_is_capped(tmp_path, capsys):
+    rc, _, err = run_main(["render", "--threads", "100000", "--out", str(tmp_path)], capsys)
+    assert rc == 2
+    one_error_line(err, "100000", str(limits.MAX_THREADS))

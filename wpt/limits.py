@@ -20,12 +20,43 @@ MAX_SPP = 2**31 - 1
 MAX_SIDE = 65536
 #: Pixels per image: 2**28 (16384 x 16384) is about 20 GB of render state.
 MAX_PIXELS = 2**28
+#: Render threads (``--threads``): more than the chunks of an image only wait.
+MAX_THREADS = 1024
 #: Ladder rungs (roughness values): 512 rungs of 128 px is the widest side.
 MAX_RUNGS = 512
 #: Samples along a curve (``wpt curves``) and values of other 1-D sweeps.
 MAX_CURVE_SAMPLES = 1_000_000
 #: Perturbed inputs per case of ``wpt stability``.
 MAX_PERTURBATIONS = 1_000_000
+#: Ladder rows: 256 rows of 256 px is the tallest side (the two row kinds only repeat beyond 2).
+MAX_ROWS = 256
+#: Path segments (``max_depth``, ``rr_depth``): the kernel's depth counter is a 32-bit int, and
+#: a path of 4096 segments already takes 500 times the default's time.
+MAX_DEPTH = 4096
+#: Bytes of a scene file (TOML; meshes are separate files).
+MAX_SCENE_FILE_BYTES = 64 * 2**20
+#: Bytes one sphere of the ladder holds in memory (a 5-subdivision icosphere's vertices, normals
+#: and faces, about 0.5 MB, and its share of the ray caster's data).
+LADDER_SPHERE_BYTES = 2**20
+
+#: CPU render threads (``--threads``): each is an OS thread, and past the cores they only add
+#: switching; 1024 is more than any machine's cores.
+MAX_THREADS = 1024
+#: Bytes a progressive renderer of ``wpt converge`` keeps per pixel between its steps (sums,
+#: counters, the camera's per-pixel lists; about 55 measured): one per sampler, and one per rung
+#: for the furnace, which renders every sphere alone.
+PROGRESSIVE_BYTES_PER_PIXEL = 64
+#: Bytes per pixel of a ``wpt converge`` study besides its renderers and its rungs' masks (one
+#: byte per rung): the reference, the latest image and the per-step error arrays.
+CONVERGE_BYTES_PER_PIXEL = 256
+#: Bytes per grid vertex of ``wpt heightfield`` (white noise, FFTs, heights, slopes, histogram
+#: weights; about 51 measured).
+HEIGHTFIELD_BYTES_PER_VERTEX = 96
+#: Bytes per theta value of ``wpt curves`` (the columns and the CSV text; about 360 measured).
+CURVE_BYTES_PER_SAMPLE = 1024
+#: Bytes per pixel of ``wpt compare`` besides one byte per region's mask: both images, their
+#: float64 copies, the per-pixel differences and the heatmaps.
+COMPARE_BYTES_PER_PIXEL = 256
 
 #: Bytes a rendered pixel needs while it is rendered and written: the accumulators (sum, sum of
 #: squares, counters), the per-pixel candidate lists, the image, variance and 8-bit copies.

@@ -27,7 +27,7 @@ from wpt.cli.flags import (
     parse_resolution,
 )
 from wpt.errors import WptError
-from wpt.limits import check_render_size
+from wpt.limits import MAX_THREADS, check_render_size
 from wpt.io.atomic import together
 from wpt.io.outputs import file_tag, image_metadata, output_stem, unique
 
@@ -98,8 +98,8 @@ def _plan(args) -> tuple[list, dict]:
     if args.seed is not None:
         sc.check_seed(args.seed)
     threads = args.threads if args.threads is not None else (os.cpu_count() or 1)
-    if threads < 1:
-        raise WptError(f"threads must be >= 1 (got {threads})")
+    if not 1 <= threads <= MAX_THREADS:
+        raise WptError(f"threads must be between 1 and {MAX_THREADS} (got {threads})")
     rows = tuple(parse_list(args.rows, "rows")) if args.rows is not None else None
     if rows is not None:
         sc.check_rows(rows)

@@ -298,8 +298,9 @@ class Renderer:
                     done[c] += 1
                     cond.notify_all()
 
-        with ThreadPoolExecutor(self.threads) as pool:
-            futures = [pool.submit(worker) for _ in range(self.threads)]
+        workers = min(self.threads, n_chunks)  # more would only wait for a chunk
+        with ThreadPoolExecutor(workers) as pool:
+            futures = [pool.submit(worker) for _ in range(workers)]
             try:
                 for f in futures:
                     _wait_interruptibly(f)

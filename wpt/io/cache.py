@@ -4,9 +4,12 @@ derive from; a cache that cannot be read or written only costs a rebuild. Each k
 holds at most ``$WPT_CACHE_MAX_MB`` megabytes (default 512): storing an entry removes the
 least recently used ones beyond that (a load marks an entry used), so that a sweep over many
 cameras or an upgraded package (whose sources are part of some keys) cannot fill the disk.
-An entry is written to a temporary file and renamed into place; a temporary file that a failed
-write leaves is removed at once, and one that a killed process left is removed by the next
-prune once it is :data:`STALE_TMP_S` old (a write takes seconds)."""
+An entry is written to a temporary file, flushed to the disk (fsync) and renamed into place; a
+temporary file that a failed write leaves is removed at once, and one that a killed process left
+is removed by the next prune once it is :data:`STALE_TMP_S` old (a write takes seconds).
+Each entry lists its arrays' names (:data:`KEYS_ENTRY`); an entry that cannot be read (a zero-byte,
+truncated or garbage file: any error while it is loaded) or whose arrays are not the ones it
+lists (or the ones the caller expects) is removed and rebuilt."""
 
 from __future__ import annotations
 
@@ -23,6 +26,8 @@ from wpt.errors import WptError
 MAX_BYTES: int | None = None
 #: age in seconds past which a temporary file is taken for a killed writer's and removed
 STALE_TMP_S = 3600.0
+#: the array of an entry that lists the names of its other arrays (not returned to callers)
+KEYS_ENTRY = "__wpt_keys__"
 
 
 def max_bytes() -> int:
@@ -52,32 +57,66 @@ def key(*parts) -> str:
     return h.hexdigest()[:20]
 
 
-def load_or_build(kind: str, digest: str, build):
-    """The dict of arrays stored under (kind, digest), or ``build()``'s dict, stored for next time."""
+def _unlink(path: Path) -> None:
+    try:
+        path.unlink(missing_ok=True)
+    except OSError:
+        pass
+
+
+def _load(path: Path, keys) -> dict | None:
+    """The arrays of the entry at ``path``; None if there is none, or if it is damaged (then it is
+    removed): any error while it is read, no list of its arrays, other arrays than it lists, or
+    (``keys`` not None) not exactly the arrays ``keys`` names."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        return None
+    except Exception:  # noqa: BLE001 (zero bytes: EOFError, truncated: BadZipFile or zlib.error, garbage: ValueError...)
+        _unlink(path)
+        return None
+    listed = arrays.pop(KEYS_ENTRY, None)
+    expected = set(keys) if keys is not None else None
+    if (listed is None or listed.ndim != 1 or listed.dtype.kind != "U"
+            or set(listed.tolist()) != set(arrays) or (expected is not None and expected != set(arrays))):
+        _unlink(path)
+        return None
+    return arrays
+
+
+def load_or_build(kind: str, digest: str, build, keys=None):
+    """The dict of arrays stored under (kind, digest), or ``build()``'s dict, stored for next time.
+    ``keys`` (optional) names the arrays the entry must hold; a damaged entry (see the module's
+    docstring) is removed and rebuilt."""
     limit = max_bytes()  # a bad $WPT_CACHE_MAX_MB is reported whether or not this stores
     path = cache_dir() / kind / f"{digest}.npz"
-    try:
-        with np.load(path) as z:
-            arrays = {k: z[k] for k in z.files}
+    arrays = _load(path, keys)
+    if arrays is not None:
         try:
             os.utime(path)  # used now: the last to go when the kind is pruned
         except OSError:
             pass
         return arrays
-    except (OSError, ValueError, KeyError):
-        pass
     arrays = build()
+    if KEYS_ENTRY in arrays:
+        raise ValueError(f"{KEYS_ENTRY!r} is reserved in cache entries")
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
+    stored = False
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(tmp, **arrays)
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays, **{KEYS_ENTRY: np.array(sorted(arrays), dtype=str)})
+            fh.flush()
+            os.fsync(fh.fileno())  # on the disk before the rename: a crash leaves no empty entry
         os.replace(tmp, path)
+        stored = True
         prune(path.parent, keep=path, limit=limit)
     except OSError:
-        try:
-            tmp.unlink(missing_ok=True)  # a full disk's partial file, say
-        except OSError:
-            pass
+        pass
+    finally:
+        if not stored:
+            _unlink(tmp)  # a full disk's partial file, say
     return arrays
 
 

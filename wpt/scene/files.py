@@ -1,5 +1,9 @@
 """TOML scene files: reading, checking every key (unknown keys are errors that name the key and
-the file) and building the :class:`wpt.scene.spec.SceneSpec`."""
+the file) and building the :class:`wpt.scene.spec.SceneSpec`.
+
+Every error is one line that names the file (and the key): a path that is not a readable regular
+file, bad TOML (nesting too deep included), a value of the wrong type or range, a number whose
+magnitude float32 (what the renderer gets) cannot hold, a size beyond :mod:`wpt.limits`."""
 
 from __future__ import annotations
 
@@ -7,6 +11,7 @@ import dataclasses
 import difflib
 import math
 import os
+import stat
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
@@ -14,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from wpt import names
+from wpt import limits, names
 from wpt.errors import WptError
 from wpt.scene.ladder import PLASTIC_BASE, PLASTIC_COAT_IOR, default_ladder
 from wpt.scene.meshes import ICOSPHERE_SUBDIVISIONS, icosphere, load_mesh, quad
@@ -30,13 +35,17 @@ from wpt.scene.spec import (
 from wpt.scene.transforms import with_render_settings
 from wpt.scene.validate import (
     DEFAULT_ROUGHNESS,
+    FLOAT32_MAX,
     MAX_SEED,
     check_ladder_material,
     check_masking,
     check_ndf,
     check_roughness,
     check_rows,
+    check_rung_count,
+    check_spp,
     parse_roughness,
+    regular_file_problem,
     resolve_sampler,
 )
 
@@ -66,6 +75,14 @@ _LADDER_KEYS = ("ndf", "roughness", "material", "rows", "sampler", "masking")
 CAMERA_DEFAULTS = {"up": (0.0, 1.0, 0.0), "fov": 45.0, "width": 512, "height": 512}
 
 
+def _shown(value: Any) -> str:
+    """``repr(value)``, a number of many digits shortened (a TOML integer may have thousands)."""
+    text = repr(value)
+    if isinstance(value, int) and len(text) > 24:
+        return f"{text[:12]}...({len(text.lstrip('-'))} digits)"
+    return text
+
+
 class _File:
     """Error-reporting helpers bound to one scene file."""
 
@@ -89,20 +106,36 @@ class _File:
         return value
 
     def number(self, value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        """A finite number whose magnitude fits float32 (the renderer's type for every float)."""
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.err(f"{where!r} must be a finite number (got {value!r})")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise self.err(f"{where!r} must be a finite number (got {value!r})")
+        if abs(value) > FLOAT32_MAX:  # a TOML integer may have any number of digits
+            raise self.err(f"{where!r} {_shown(value)} is outside the float32 range the renderer uses "
+                           f"(magnitude at most {FLOAT32_MAX:.7g})")
         if positive and value <= 0:
             raise self.err(f"{where!r} must be > 0 (got {value!r})")
         if nonneg and value < 0:
             raise self.err(f"{where!r} must be >= 0 (got {value!r})")
         return float(value)
 
-    def integer(self, value: Any, where: str, *, minimum: int | None = None) -> int:
+    def integer(self, value: Any, where: str, *, minimum: int | None = None, maximum: int | None = None) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.err(f"{where!r} must be an integer (got {value!r})")
         if minimum is not None and value < minimum:
-            raise self.err(f"{where!r} must be >= {minimum} (got {value!r})")
+            raise self.err(f"{where!r} must be >= {minimum} (got {_shown(value)})")
+        if maximum is not None and value > maximum:
+            raise self.err(f"{where!r} {_shown(value)} is more than the maximum {maximum}")
         return int(value)
+
+    def vertices(self, v: np.ndarray, where: str) -> np.ndarray:
+        """``v`` (float32 vertices) if every coordinate is finite: built from values that fit
+        float32, a vertex can still fall outside (a centre plus a radius)."""
+        if not np.all(np.isfinite(v)):
+            raise self.err(f"{where!r} has vertices outside the float32 range the renderer uses "
+                           f"(coordinates at most {FLOAT32_MAX:.7g} in magnitude)")
+        return v
 
     def string(self, value: Any, where: str, choices: Sequence[str] | None = None) -> str:
         if not isinstance(value, str):
@@ -142,18 +175,41 @@ class _File:
             raise self.err(f"{where}: {exc}" if where else str(exc)) from None
 
 
-def read_toml(path: str | os.PathLike) -> tuple[dict, _File]:
-    shown = str(path)
-    f = _File(shown)
-    p = Path(path)
-    if not p.is_file():
-        raise f.err("scene file not found")
+def _read_regular_file(path: str | os.PathLike, f: _File, what: str, max_bytes: int) -> bytes:
+    """The bytes of ``path`` if it is a regular file of at most ``max_bytes``; it is stat'ed before
+    it is opened, and opened without blocking, so a FIFO or a device is reported, never read."""
+    problem = regular_file_problem(path)
+    if problem is not None:
+        raise f.err(f"{what} {problem}")
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        with os.fdopen(fd, "rb") as fh:
+            if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):  # replaced since the stat
+                raise f.err(f"{what} is not a regular file")
+            raw = fh.read(max_bytes + 1)
+    except OSError as exc:
+        raise f.err(f"cannot read {what} ({exc.strerror or exc})") from None
+    if len(raw) > max_bytes:
+        raise f.err(f"{what} is larger than the maximum {max_bytes} bytes")
+    return raw
+
+
+def read_toml(path: str | os.PathLike) -> tuple[dict, _File]:
+    """The tables of a scene file (UTF-8, a leading byte-order mark allowed) and its error helper."""
+    f = _File(str(path))
+    raw = _read_regular_file(path, f, "scene file", limits.MAX_SCENE_FILE_BYTES)
+    try:
+        text = raw.decode("utf-8-sig")  # -sig: an editor's byte-order mark is not a TOML error
+    except UnicodeDecodeError as exc:
+        raise f.err(f"cannot read scene file (not UTF-8: {exc})") from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise f.err(f"invalid TOML ({exc})") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise f.err(f"cannot read scene file ({exc})") from None
+    except RecursionError:
+        raise f.err("invalid TOML (arrays or inline tables nested too deeply)") from None
+    except ValueError as exc:  # an integer of more than 4300 digits
+        raise f.err(f"invalid TOML ({exc})") from None
     f.check_keys(data, _TOP_KEYS, "")
     return data, f
 
@@ -168,11 +224,11 @@ def _parse_render(data: dict, f: _File) -> dict:
     f.check_keys(r, _RENDER_KEYS, "render")
     out = {}
     if "spp" in r:
-        out["spp"] = f.integer(r["spp"], "render.spp", minimum=1)
+        out["spp"] = f.wrap(check_spp, f.integer(r["spp"], "render.spp", minimum=1), where="render.spp")
     if "max_depth" in r:
-        out["max_depth"] = f.integer(r["max_depth"], "render.max_depth", minimum=1)
+        out["max_depth"] = f.integer(r["max_depth"], "render.max_depth", minimum=1, maximum=limits.MAX_DEPTH)
     if "rr_depth" in r:
-        out["rr_depth"] = f.integer(r["rr_depth"], "render.rr_depth", minimum=0)
+        out["rr_depth"] = f.integer(r["rr_depth"], "render.rr_depth", minimum=0, maximum=limits.MAX_DEPTH)
     if "seed" in r:
         out["seed"] = f.integer(r["seed"], "render.seed", minimum=0)
         if out["seed"] > MAX_SEED:
@@ -196,6 +252,7 @@ def _parse_ladder_table(data: dict, f: _File) -> dict:
         if isinstance(rv, str):
             out["roughness"] = f.wrap(parse_roughness, rv, where="ladder.roughness")
         elif isinstance(rv, list) and rv:
+            f.wrap(check_rung_count, len(rv), where="ladder.roughness")
             out["roughness"] = f.wrap(check_roughness, [f.number(x, "ladder.roughness") for x in rv],
                                       where="ladder.roughness")
         else:
@@ -314,11 +371,22 @@ def _parse_camera(data: dict, f: _File) -> Camera:
         target=f.vec3(cam["target"], "camera.target"),
         up=f.vec3(cam.get("up", list(CAMERA_DEFAULTS["up"])), "camera.up"),
         fov_deg=fov,
-        width=f.integer(cam.get("width", CAMERA_DEFAULTS["width"]), "camera.width", minimum=1),
-        height=f.integer(cam.get("height", CAMERA_DEFAULTS["height"]), "camera.height", minimum=1),
+        width=f.integer(cam.get("width", CAMERA_DEFAULTS["width"]), "camera.width", minimum=1,
+                        maximum=limits.MAX_SIDE),
+        height=f.integer(cam.get("height", CAMERA_DEFAULTS["height"]), "camera.height", minimum=1,
+                         maximum=limits.MAX_SIDE),
     )
+    f.wrap(limits.check_render_size, camera.width, camera.height, "image", where="camera.width x camera.height")
     if np.allclose(camera.origin, camera.target):
         raise f.err("'camera.origin' and 'camera.target' are the same point")
+    fwd = np.subtract(camera.target, camera.origin, dtype=np.float64)
+    up = np.asarray(camera.up, dtype=np.float64)
+    up_len = np.linalg.norm(up)
+    if up_len == 0.0:
+        raise f.err("'camera.up' has zero length")
+    if np.linalg.norm(np.cross(fwd / np.linalg.norm(fwd), up / up_len)) < 1e-6:
+        raise f.err(f"'camera.up' {camera.up} is parallel to the viewing direction "
+                    "('camera.target' - 'camera.origin')")
     return camera
 
 
@@ -328,7 +396,8 @@ def _mesh_file(entry: dict, where: str, f: _File, base_dir: Path):
     p = (base_dir / rel) if not os.path.isabs(rel) else Path(rel)
     translate = f.vec3(entry.get("translate", [0, 0, 0]), f"{where}.translate")
     scale = f.scale(entry.get("scale", 1.0), f"{where}.scale")
-    return load_mesh(p, f"{f.shown}: {where}.file {rel!r} ({p})", translate, scale)
+    v, fc, n = load_mesh(p, f"{f.shown}: {where}.file {rel!r} ({p})", translate, scale)
+    return f.vertices(v, where), fc, n
 
 
 def _typed_tables(data: dict, name: str, keys_by_type: dict, f: _File):
@@ -362,6 +431,9 @@ def _parse_objects(data: dict, f: _File, base_dir: Path, mat_names: list[str]) -
             sub = f.integer(o.get("subdivisions", ICOSPHERE_SUBDIVISIONS), f"{where}.subdivisions", minimum=0)
             if sub > 7:
                 raise f.err(f"'{where}.subdivisions' must be <= 7 (got {sub})")
+            if max(abs(c) for c in center) + radius > FLOAT32_MAX:
+                raise f.err(f"'{where}' reaches outside the float32 range the renderer uses "
+                            f"('center' + 'radius' at most {FLOAT32_MAX:.7g} in magnitude)")
             v, fc, n = icosphere(center, radius, sub)
         elif typ == "plane":
             for key in ("size",):
@@ -370,13 +442,32 @@ def _parse_objects(data: dict, f: _File, base_dir: Path, mat_names: list[str]) -
             center = f.vec3(o.get("center", [0, 0, 0]), f"{where}.center")
             size = f.size2(o["size"], f"{where}.size")
             normal = f.vec3(o.get("normal", [0, 1, 0]), f"{where}.normal")
-            v, fc, n = f.wrap(quad, center, size, normal, where=f"{where}.normal")
+            v, fc, n = _quad(f, center, size, normal, where)
         else:
             if "file" not in o:
                 raise f.err(f"missing key '{where}.file'")
             v, fc, n = _mesh_file(o, where, f, base_dir)
         objects.append(MeshObject(v, fc, n, material=mat_names.index(mname), name=f"{typ}_{idx}"))
     return objects
+
+
+def _quad(f: _File, center, size, normal, where: str):
+    """:func:`wpt.scene.meshes.quad`, its vertices checked against float32."""
+    if max(abs(c) for c in center) + 0.5 * (size[0] + size[1]) > FLOAT32_MAX:
+        raise f.err(f"'{where}' reaches outside the float32 range the renderer uses "
+                    f"('center' + 'size' / 2 at most {FLOAT32_MAX:.7g} in magnitude)")
+    return f.wrap(quad, center, size, normal, where=f"{where}.normal")
+
+
+#: The smallest total area of a light: the smallest normal float32 (its inverse, the light's
+#: sampling density, is still a finite float32).
+_MIN_LIGHT_AREA = float(np.finfo(np.float32).tiny)
+
+
+def _area(v: np.ndarray, faces: np.ndarray) -> float:
+    """Total area of the triangles (float64, from the float32 vertices the renderer gets)."""
+    p = np.asarray(v, np.float64)[np.asarray(faces, np.int64)]
+    return float(0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum())
 
 
 def _parse_lights(data: dict, f: _File, base_dir: Path) -> list[AreaLight]:
@@ -389,12 +480,17 @@ def _parse_lights(data: dict, f: _File, base_dir: Path) -> list[AreaLight]:
             for key in ("center", "size", "normal"):
                 if key not in li:
                     raise f.err(f"missing key '{where}.{key}'")
-            v, fc, _ = f.wrap(quad, f.vec3(li["center"], f"{where}.center"), f.size2(li["size"], f"{where}.size"),
-                              f.vec3(li["normal"], f"{where}.normal"), where=f"{where}.normal")
+            v, fc, _ = _quad(f, f.vec3(li["center"], f"{where}.center"), f.size2(li["size"], f"{where}.size"),
+                             f.vec3(li["normal"], f"{where}.normal"), where)
         else:
             if "file" not in li:
                 raise f.err(f"missing key '{where}.file'")
             v, fc, _ = _mesh_file(li, where, f, base_dir)
+        area = _area(v, fc)
+        if not area >= _MIN_LIGHT_AREA:  # as a quad of size 0 is: a light of no area emits nothing
+            what = "its 'size' is" if typ == "quad" else "the triangles of its mesh after 'scale' are"
+            raise f.err(f"'{where}' has zero area ({what} degenerate: {area:.3g}, below {_MIN_LIGHT_AREA:.3g}, "
+                        "the smallest normal float32 the renderer divides by); a light must have an area > 0")
         lights.append(AreaLight(v, fc, rad, name=f"light_{idx}"))
     return lights
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from wpt import limits
 from wpt.errors import WptError
 from wpt.scene.meshes import ICOSPHERE_SUBDIVISIONS, icosphere, quad
 from wpt.scene.spec import (
@@ -149,6 +150,7 @@ def default_ladder(
     check_seed(seed)
 
     n, nrows = len(roughness), len(rows)
+    limits.check_memory(f"a ladder of {n} x {nrows} spheres", n * nrows * limits.LADDER_SPHERE_BYTES)
     materials: list[Material] = []
     objects: list[MeshObject] = []
     centers = sphere_centers(n, nrows)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from wpt.errors import WptError
+from wpt.scene.validate import FLOAT32_MAX, regular_file_problem
 
 ICOSPHERE_SUBDIVISIONS = 5
 
@@ -132,8 +133,9 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 def load_mesh(path: Path, shown: str, translate=(0.0, 0.0, 0.0), scale=1.0):
     """Load a triangle mesh file with trimesh, apply ``scale`` then ``translate``; returns
     (vertices, faces, normals). ``shown`` is how the file is named in error messages."""
-    if not path.is_file():
-        raise WptError(f"{shown}: mesh file not found")
+    problem = regular_file_problem(path)  # stat only: a FIFO must not block trimesh's open
+    if problem is not None:
+        raise WptError(f"{shown}: mesh file {problem}")
     trimesh = _import_trimesh()
     try:
         mesh = trimesh.load(str(path), force="mesh", process=False)
@@ -150,6 +152,7 @@ def load_mesh(path: Path, shown: str, translate=(0.0, 0.0, 0.0), scale=1.0):
     if faces.min() < 0 or faces.max() >= len(verts):
         raise WptError(f"{shown}: mesh has face indices out of range")
     verts = verts * np.asarray(scale, dtype=np.float64) + np.asarray(translate, dtype=np.float64)
-    if not np.all(np.isfinite(verts)):
-        raise WptError(f"{shown}: mesh has non-finite vertex coordinates after scale/translate")
+    if not np.all(np.abs(verts) <= FLOAT32_MAX):  # NaN fails too
+        raise WptError(f"{shown}: mesh has vertex coordinates outside the float32 range the renderer uses "
+                       f"after scale/translate (magnitude at most {FLOAT32_MAX:.7g})")
     return verts.astype(np.float32), faces.astype(np.int32), vertex_normals(verts, faces)

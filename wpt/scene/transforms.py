@@ -9,15 +9,18 @@ from typing import Any
 
 import numpy as np
 
+from wpt import limits
 from wpt.errors import WptError
 from wpt.scene.spec import SceneSpec
 from wpt.scene.validate import check_seed, check_spp
 
 
 def with_resolution(scene: SceneSpec, width: int, height: int) -> SceneSpec:
-    """A copy of ``scene`` rendered at ``width`` × ``height`` (same camera and field of view)."""
+    """A copy of ``scene`` rendered at ``width`` × ``height`` (same camera and field of view);
+    the size is checked against :func:`wpt.limits.check_render_size`."""
     if width <= 0 or height <= 0:
         raise WptError(f"resolution must be positive (got {width}x{height})")
+    limits.check_render_size(int(width), int(height), "resolution")
     cam = dataclasses.replace(scene.camera, width=int(width), height=int(height))
     return dataclasses.replace(scene, camera=cam)
 

@@ -1,12 +1,16 @@
-"""Checks of the values a user gives (names, roughness lists, spp, seed), each with the one
-message for its kind of bad input; Warp-free."""
+"""Checks of the values a user gives (names, roughness lists, spp, seed, depths, numbers sent to
+the renderer as float32, the files named), each with the one message for its kind of bad input;
+Warp-free."""
 
 from __future__ import annotations
 
+import errno
 import math
+import os
+import stat
 from collections.abc import Sequence
 
-from wpt import names
+from wpt import limits, names
 from wpt.errors import WptError, unknown_choice
 from wpt.scene.spec import (
     CONDUCTORS,
@@ -20,6 +24,8 @@ ROW_KINDS = ("metal", "plastic")
 DEFAULT_ROUGHNESS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
 
 MAX_SEED = 2**31 - 1
+#: The largest finite float32: every float the renderer receives is float32.
+FLOAT32_MAX = 3.4028234663852886e38
 
 
 # --------------------------------------------------------------------------------------------
@@ -59,13 +65,22 @@ def check_rows(rows: Sequence[str]) -> tuple[str, ...]:
     rows = tuple(rows)
     if not rows:
         raise WptError("rows must name at least one row (choose from: metal, plastic)")
+    limits.check_cap("number of rows", len(rows), limits.MAX_ROWS)
     for r in rows:
         if r not in ROW_KINDS:
             raise unknown_choice("row", r, ROW_KINDS)
     return rows
 
 
+def check_rung_count(n: int) -> int:
+    """``n`` if a ladder may have that many roughness values (:data:`wpt.limits.MAX_RUNGS`)."""
+    return limits.check_cap("number of roughness values", n, limits.MAX_RUNGS)
+
+
 def check_roughness(values: Sequence[float]) -> tuple[float, ...]:
+    if not hasattr(values, "__len__"):  # an iterator: it cannot be counted before it is read
+        values = tuple(values)
+    check_rung_count(len(values))
     values = tuple(float(v) for v in values)
     if not values:
         raise WptError("roughness: at least one value is needed")
@@ -78,7 +93,31 @@ def check_roughness(values: Sequence[float]) -> tuple[float, ...]:
 def check_spp(spp: int) -> int:
     if isinstance(spp, bool) or not isinstance(spp, int) or spp <= 0:
         raise WptError(f"spp must be a positive integer (got {spp!r})")
-    return spp
+    return limits.check_cap("spp", spp, limits.MAX_SPP)
+
+
+_FILE_KINDS = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+               (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
+
+
+def regular_file_problem(path: str | os.PathLike) -> str | None:
+    """None if ``path`` is a regular file (symbolic links followed), else what it is instead:
+    "not found", "is a directory", "is not a regular file (a FIFO)", "is a symbolic link loop"...
+    Only stat is called, so a FIFO does not block."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return "not found (a symbolic link to a missing file)" if os.path.islink(path) else "not found"
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            return "is a symbolic link loop"
+        return f"cannot be read ({exc.strerror or exc})"
+    if stat.S_ISDIR(st.st_mode):
+        return "is a directory"
+    if not stat.S_ISREG(st.st_mode):
+        kind = next((name for test, name in _FILE_KINDS if test(st.st_mode)), "a special file")
+        return f"is not a regular file ({kind})"
+    return None
 
 
 def check_seed(seed: int) -> int:
@@ -119,11 +158,15 @@ def parse_roughness(text: str) -> tuple[float, ...]:
         a, b = num(parts[0]), num(parts[1])
         if b < a:
             raise WptError(f"roughness range {text!r} is decreasing (A must be <= B)")
+        for v in (a, b):  # before the count: a range beyond [0, 1] could be any length
+            if not 0.0 <= v <= 1.0:
+                raise WptError(f"roughness {v!r} is outside [0, 1]")
         if len(parts) == 2:
             steps = (b - a) / 0.1
             k = round(steps)
             if abs(steps - k) > 1e-6:
                 raise WptError(f"roughness range {text!r}: B - A is not a multiple of the step 0.1 (use A:B:N)")
+            check_rung_count(k + 1)
             values = tuple(_decimal_round(a + 0.1 * i) for i in range(k + 1))
         else:
             try:
@@ -132,6 +175,7 @@ def parse_roughness(text: str) -> tuple[float, ...]:
                 raise WptError(f"roughness range {text!r}: N {parts[2].strip()!r} is not an integer") from None
             if count <= 0:
                 raise WptError(f"roughness range {text!r}: N must be a positive integer")
+            check_rung_count(count)  # before the list is built
             if count == 1:
                 if a != b:
                     raise WptError(f"roughness range {text!r}: N = 1 needs A == B")
@@ -139,7 +183,8 @@ def parse_roughness(text: str) -> tuple[float, ...]:
             else:
                 values = tuple(_decimal_round(a + (b - a) * i / (count - 1)) for i in range(count))
     else:
-        toks = [t for t in s.split(",")]
+        check_rung_count(s.count(",") + 1)
+        toks = s.split(",")
         if not s or any(not t.strip() for t in toks):
             raise WptError(f"roughness {text!r}: empty value in list")
         values = tuple(_decimal_round(num(t)) for t in toks)

@@ -38,16 +38,6 @@ MAX_SCENE_FILE_BYTES = 64 * 2**20
 #: Bytes one sphere of the ladder holds in memory (a 5-subdivision icosphere's vertices, normals
 #: and faces, about 0.5 MB, and its share of the ray caster's data).
 LADDER_SPHERE_BYTES = 2**20
-#: Ladder rows: 256 rows of 256 px is the tallest side (the two row kinds only repeat beyond 2).
-MAX_ROWS = 256
-#: Path segments (``max_depth``, ``rr_depth``): the kernel's depth counter is a 32-bit int, and
-#: a path of 4096 segments already takes 500 times the default's time.
-MAX_DEPTH = 4096
-#: Bytes of a scene file (TOML; meshes are separate files).
-MAX_SCENE_FILE_BYTES = 64 * 2**20
-#: Bytes one sphere of the ladder holds in memory (a 5-subdivision icosphere's vertices, normals
-#: and faces, about 0.5 MB, and its share of the ray caster's data).
-LADDER_SPHERE_BYTES = 2**20
 
 #: CPU render threads (``--threads``): each is an OS thread, and past the cores they only add
 #: switching; 1024 is more than any machine's cores.

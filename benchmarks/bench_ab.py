@@ -5,8 +5,9 @@ in a fresh process that imports wpt from that checkout (``PYTHONPATH``), and pri
 median samples/s of each side and the median of the per-pair ratios (B / A): the machine's speed
 drifts over minutes, so only ratios measured side by side compare. With one thread the render is
 timed in CPU time (``time.process_time``), which other processes on the machine disturb less; with
-more threads, in wall time. ``--cold`` instead times the compile of a one-NDF ladder kernel with an
-empty Warp kernel cache (``WARP_CACHE_PATH``).
+more threads, in wall time. ``--cold`` instead times, in CPU time, the set-up of a renderer for a
+one-NDF ladder with an empty Warp kernel cache (``WARP_CACHE_PATH``): the kernel's code generation
+and compile (Warp's clang runs in the process), then a tiny upload.
 
     git worktree add ../wpt-base <commit>        # the baseline checkout
     python benchmarks/bench_ab.py ../wpt-base . [--ndf ggx,beckmann] [--spp 64] [--threads 1] [--pairs 7] [--cold]
@@ -42,13 +43,16 @@ print(s.camera.width * s.camera.height * (spp - 8) / (clock() - t0))
 """
 
 COLD = r"""
-import sys
+import sys, time
 from wpt import scene as S
 try:
     from wpt.render.renderer import Renderer
 except ImportError:
     from wpt.render import Renderer
-print(Renderer(S.with_resolution(S.default_ladder(sys.argv[1], (0.5,), spp=1), 16, 8)).compile_seconds)
+s = S.with_resolution(S.default_ladder(sys.argv[1], (0.5,), spp=1), 16, 8)
+t0 = time.process_time()
+Renderer(s)
+print(time.process_time() - t0)
 """
 
 
@@ -74,9 +78,9 @@ def main() -> None:
     ap.add_argument("--spp", type=int, default=64, help="Samples per pixel of each timed render (> 8).")
     ap.add_argument("--threads", type=int, default=1, help="Render threads (1: CPU time, else wall time).")
     ap.add_argument("--pairs", type=int, default=7, help="Alternated A/B pairs per NDF.")
-    ap.add_argument("--cold", action="store_true", help="Time cold compiles (seconds) instead of renders.")
+    ap.add_argument("--cold", action="store_true", help="Time cold compiles (CPU seconds) instead of renders.")
     args = ap.parse_args()
-    unit = "s compile" if args.cold else "M samples/s"
+    unit = "CPU s compile" if args.cold else "M samples/s"
     for ndf in args.ndf.split(","):
         if not args.cold:  # compile both kernels before timing
             for side in (args.a, args.b):

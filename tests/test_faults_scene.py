@@ -356,11 +356,13 @@ def test_the_scene_cameras_size_is_capped(tmp_path, capsys, width, height, word)
     assert word in cli_error(capsys, tmp_path, ["--scene", str(p)])
 
 
-def test_the_scene_cameras_memory_is_checked(tmp_path, monkeypatch):
+def test_the_scene_cameras_memory_is_checked_at_its_final_size(tmp_path, monkeypatch, capsys):
+    # checked once --resolution has had its say: a large camera rendered small is fine
     monkeypatch.setattr(limits, "available_memory", lambda: 2**20)
     p = write(tmp_path, replace_key(SCENE, "width = 16", "width = 4096"))
-    with pytest.raises(WptError, match=f"^{p}: camera.width x camera.height: image of 4096x12 needs about"):
-        sc.load_scene(p)
+    scene = sc.load_scene(p)
+    assert sc.with_resolution(scene, 16, 8).camera.width == 16
+    assert "image of 4096x12 needs about" in cli_error(capsys, tmp_path, ["--scene", str(p)])
 
 
 def test_with_resolution_is_capped(tiny_ladder):

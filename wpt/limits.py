@@ -20,8 +20,6 @@ MAX_SPP = 2**31 - 1
 MAX_SIDE = 65536
 #: Pixels per image: 2**28 (16384 x 16384) is about 20 GB of render state.
 MAX_PIXELS = 2**28
-#: Render threads (``--threads``): more than the chunks of an image only wait.
-MAX_THREADS = 1024
 #: Ladder rungs (roughness values): 512 rungs of 128 px is the widest side.
 MAX_RUNGS = 512
 #: Samples along a curve (``wpt curves``) and values of other 1-D sweeps.
@@ -97,8 +95,9 @@ def check_memory(what: str, needed: int) -> None:
         raise WptError(f"{what} needs about {_gib(needed)} of memory; this machine has {_gib(have)} available")
 
 
-def check_render_size(width: int, height: int, what: str = "image") -> None:
-    """The size checks of one render: each side, the pixel count, then the memory."""
+def check_render_size(width: int, height: int, what: str = "image", memory: bool = True) -> None:
+    """The size checks of one render: each side, the pixel count, then (unless ``memory`` is
+    False: a scene file's camera, which ``--resolution`` may still change) the memory."""
     for side, n in (("width", width), ("height", height)):
         if n > MAX_SIDE:
             raise WptError(f"{what} {side} {n} is more than the maximum {MAX_SIDE} pixels")
@@ -106,4 +105,5 @@ def check_render_size(width: int, height: int, what: str = "image") -> None:
     if pixels > MAX_PIXELS:
         raise WptError(f"{what} of {width}x{height} = {pixels} pixels is more than the maximum "
                        f"{MAX_PIXELS} pixels")
-    check_memory(f"{what} of {width}x{height}", pixels * RENDER_BYTES_PER_PIXEL)
+    if memory:
+        check_memory(f"{what} of {width}x{height}", pixels * RENDER_BYTES_PER_PIXEL)

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from wpt import _warp
+from wpt import _warp, limits
 from wpt.accel.build import build_cached
 from wpt.accel.pixel_lists import CAND_DTYPE, pixel_lists_cached
 from wpt.accel.traverse import Accel, Cand
@@ -150,6 +150,7 @@ class Renderer:
         self.threads = max(1, int(threads or os.cpu_count() or 1))
         self.spp_stride = int(spp_stride or scene.spp)
         self.width, self.height = scene.camera.width, scene.camera.height
+        limits.check_render_size(self.width, self.height)  # before any allocation
         self.npix = self.width * self.height
         self.config = scene_config(scene)
         self.kernel = get_kernel(self.config, self.accel == "wpt")

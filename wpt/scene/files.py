@@ -376,7 +376,9 @@ def _parse_camera(data: dict, f: _File) -> Camera:
         height=f.integer(cam.get("height", CAMERA_DEFAULTS["height"]), "camera.height", minimum=1,
                          maximum=limits.MAX_SIDE),
     )
-    f.wrap(limits.check_render_size, camera.width, camera.height, "image", where="camera.width x camera.height")
+    # the memory is checked once the final size is known (--resolution may change it)
+    f.wrap(limits.check_render_size, camera.width, camera.height, "image", False,
+           where="camera.width x camera.height")
     if np.allclose(camera.origin, camera.target):
         raise f.err("'camera.origin' and 'camera.target' are the same point")
     fwd = np.subtract(camera.target, camera.origin, dtype=np.float64)

@@ -21,11 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from wpt.errors import WptError
+from wpt.io.atomic import STALE_TMP_S, write_atomic
 
 #: bytes each kind of entry may hold on disk; None: ``$WPT_CACHE_MAX_MB`` megabytes, default 512
 MAX_BYTES: int | None = None
-#: age in seconds past which a temporary file is taken for a killed writer's and removed
-STALE_TMP_S = 3600.0
 #: the array of an entry that lists the names of its other arrays (not returned to callers)
 KEYS_ENTRY = "__wpt_keys__"
 
@@ -101,22 +100,14 @@ def load_or_build(kind: str, digest: str, build, keys=None):
     arrays = build()
     if KEYS_ENTRY in arrays:
         raise ValueError(f"{KEYS_ENTRY!r} is reserved in cache entries")
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
-    stored = False
+    listed = {KEYS_ENTRY: np.array(sorted(arrays), dtype=str)}
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays, **{KEYS_ENTRY: np.array(sorted(arrays), dtype=str)})
-            fh.flush()
-            os.fsync(fh.fileno())  # on the disk before the rename: a crash leaves no empty entry
-        os.replace(tmp, path)
-        stored = True
+        # synced before the rename (a crash leaves no empty entry); no temporary file stays
+        write_atomic(path, lambda tmp: np.savez(tmp, **arrays, **listed))
         prune(path.parent, keep=path, limit=limit)
-    except OSError:
-        pass
-    finally:
-        if not stored:
-            _unlink(tmp)  # a full disk's partial file, say
+    except (OSError, WptError):
+        pass  # a cache that cannot be written only costs a rebuild next time
     return arrays
 
 

@@ -50,11 +50,12 @@ CONVERGE_BYTES_PER_PIXEL = 256
 #: Bytes per grid vertex of ``wpt heightfield`` (white noise, FFTs, heights, slopes, histogram
 #: weights; about 51 measured).
 HEIGHTFIELD_BYTES_PER_VERTEX = 96
-#: Bytes per theta value of ``wpt curves`` (the columns and the CSV text; about 360 measured).
-CURVE_BYTES_PER_SAMPLE = 1024
+#: Bytes per value of ``wpt curves``, one column (theta or an NDF's D) at one theta: the column,
+#: the CSV text and the plot's path (about 60 measured).
+CURVE_BYTES_PER_VALUE = 128
 #: Bytes per pixel of ``wpt compare`` besides one byte per region's mask: both images, their
-#: float64 copies, the per-pixel differences and the heatmaps.
-COMPARE_BYTES_PER_PIXEL = 256
+#: float64 copies, the per-pixel differences and the heatmaps (about 200 measured).
+COMPARE_BYTES_PER_PIXEL = 320
 
 #: Bytes a rendered pixel needs while it is rendered and written: the accumulators (sum, sum of
 #: squares, counters), the per-pixel candidate lists, the image, variance and 8-bit copies.

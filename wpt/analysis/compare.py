@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wpt import limits
 from wpt import scene as sc
 from wpt.analysis.font import DIGITS
 from wpt.errors import WptError
@@ -218,6 +219,9 @@ def layout_from_metadata(meta: Mapping[str, object], shown: str = "image") -> La
     except ValueError:
         raise WptError(f"{shown}: bad wpt:roughness metadata {rough_text!r}") from None
     rows = tuple(t.strip() for t in str(rows_text).split(","))
+    for what, n, cap in (("rungs", len(roughness), limits.MAX_RUNGS), ("rows", len(rows), limits.MAX_ROWS)):
+        if n > cap:
+            raise WptError(f"{shown}: the ladder metadata lists {n} {what}, more than the maximum {cap}")
     if not roughness or not all(rows) or not all(math.isfinite(v) for v in roughness):
         raise WptError(f"{shown}: bad ladder metadata (wpt:roughness {rough_text!r}, wpt:rows {rows_text!r})")
     labels = tuple(t.strip() for t in str(meta.get("wpt:material", "")).split(","))
@@ -270,15 +274,17 @@ def ladder_regions(camera: Camera, layout: LadderLayout, shrink: float = SHRINK)
     h, w = camera.height, camera.width
     yc, xc = np.mgrid[0:h, 0:w] + 0.5
     d, o = rays_through(camera, xc, yc)  # pixel centres
-    hits = np.stack([ray_sphere(o, d, c, radius) for c in centers])  # (S, H, W) full spheres
+    # the nearest hit of any full sphere, per pixel (one (H, W) array however many rungs)
+    nearest = np.full((h, w), np.inf)
+    for c in centers:
+        np.minimum(nearest, ray_sphere(o, d, c, radius), out=nearest)
     regions: list[Region] = []
     for k, (name, c) in enumerate(zip(layout.rung_names(), centers)):
         # the definition of wpt.scene.camera.sphere_mask: the centre ray hits the shrunk sphere
         m = np.isfinite(ray_sphere(o, d, c, radius * (1 - shrink)))
-        # drop pixels where another sphere is in front (never for the default camera)
-        others = np.delete(hits, k, axis=0)
-        if len(others):
-            m &= ~(others.min(axis=0) < hits[k])
+        # drop pixels where another sphere is in front (never for the default camera): some
+        # other sphere's hit is nearer than this one's exactly when the nearest of all is
+        m &= ~(nearest < ray_sphere(o, d, c, radius))
         j, i = divmod(k, n)
         regions.append(Region(name, "rung", m, row=j, index=i, roughness=layout.roughness[i]))
     # centres and corners of every pixel must agree for ground and sky

@@ -60,7 +60,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wpt import __version__
+from wpt import __version__, limits
 from wpt import scene as sc
 from wpt.core.quadrature import gauss_legendre, reflect_h_grid
 from wpt.errors import WptError
@@ -387,6 +387,22 @@ def doubling_steps(a: int, b: int) -> list[int]:
     return steps
 
 
+def study_bytes(runs, n_rungs: int, rows: int, width: int, height: int, ref_kind: str) -> int:
+    """Estimated peak memory of :func:`run_study`: the renderers alive at once (one
+    :class:`Progressive` per sampler of an NDF, each a renderer per sphere for the furnace), their
+    spheres, the rungs' masks and the per-pixel arrays of the study (:mod:`wpt.limits`)."""
+    per_ndf: dict = {}
+    for ndf, _ in runs:
+        per_ndf[ndf] = per_ndf.get(ndf, 0) + 1
+    spheres = n_rungs * rows
+    renderers = max(per_ndf.values(), default=1) * (spheres if ref_kind == "furnace" else 1)
+    renderers += 1 if ref_kind == "self" else 0
+    pixels = width * height
+    spheres_each = 1 if ref_kind == "furnace" else spheres  # the furnace renders each sphere alone
+    return (renderers * (pixels * limits.PROGRESSIVE_BYTES_PER_PIXEL + spheres_each * limits.LADDER_SPHERE_BYTES)
+            + pixels * (limits.CONVERGE_BYTES_PER_PIXEL + spheres))
+
+
 def summarize(steps: list[dict], target: float | None) -> dict:
     """Slopes (over the steps with spp >= FIT_MIN_SPP), time to ``target`` and the efficiency
     1/(MSE seconds) at the last step; ``flagged`` where the spp slope is outside SLOPE_RANGE."""
@@ -529,7 +545,8 @@ TARGET_RULE = "twice the final RMSE of the NDF's sampler with the lowest final R
 
 
 def parse_spp_range(text: str) -> tuple[int, int]:
-    """``A:B``: steps A, 2A, 4A, ..., B; 1 <= A <= B and B/A a power of two."""
+    """``A:B``: steps A, 2A, 4A, ..., B; 1 <= A <= B <= :data:`wpt.limits.MAX_SPP` and B/A a
+    power of two."""
     parts = str(text).split(":")
     try:
         if len(parts) != 2:
@@ -539,6 +556,7 @@ def parse_spp_range(text: str) -> tuple[int, int]:
         raise WptError(f"spp {text!r} is not A:B (e.g. 1:1024: steps A, 2A, 4A, ... up to B)") from None
     if a < 1 or b < a:
         raise WptError(f"spp {text!r}: need 1 <= A <= B")
+    limits.check_cap(f"spp {text!r}: B", b, limits.MAX_SPP)
     q = b // a
     if b % a or q & (q - 1):
         raise WptError(f"spp {text!r}: B/A must be a power of two (steps double from A to B)")
@@ -557,6 +575,7 @@ def parse_reference(text: str) -> tuple[str, object]:
             n = 0
         if n < 1:
             raise WptError(f"reference {text!r}: self:N needs a positive integer N (e.g. self:4096)")
+        limits.check_cap(f"reference {text!r}: N", n, limits.MAX_SPP)
         return "self", n
     p = Path(t)
     if not p.is_file():
@@ -569,10 +588,13 @@ def reference_seed(seed: int) -> int:
     return seed + 1 if seed < MAX_SEED else 0
 
 
-def self_reference(scene: SceneSpec, n: int, *, seed: int, out, threads: int, device: str, log=None) -> Reference:
+def self_reference(scene: SceneSpec, n: int, *, seed: int, out, threads: int, device: str, log=None,
+                   pending: list | None = None) -> Reference:
     """An ``n``-spp render of ``scene`` (the NDF's default sampler) with :func:`reference_seed`,
     cached in ``out`` as ``converge_self_<ndf>_<digest16>_<n>spp.exr`` (digest of the reference
-    scene, which holds n and the seed) and reused when present."""
+    scene, which holds n and the seed) and reused when present. With ``pending`` (a list) the
+    cache file is not written now: a function that writes it is appended, for the caller to run
+    with the study's other outputs (so that an interrupted study writes nothing)."""
     ref_scene = sc.with_render_settings(scene, spp=n, seed=reference_seed(seed))
     digest = sc.spec_digest(ref_scene)
     path = Path(out) / f"converge_self_{scene.ladder.ndf}_{digest[:16]}_{n}spp.exr"
@@ -596,7 +618,10 @@ def self_reference(scene: SceneSpec, n: int, *, seed: int, out, threads: int, de
     meta = image_metadata(ref_scene, scene_label="ladder (built-in)", material="gold",
                           render_seconds=r.render_seconds, compile_seconds=r.compile_seconds, threads=r.threads,
                           device=device, command=f"wpt converge --reference self:{n}")
-    image_io.write_exr(path, img, meta)
+    if pending is None:
+        image_io.write_exr(path, img, meta)
+    else:
+        pending.append(lambda: image_io.write_exr(path, img, meta))
     return image_reference(scene, img, "self", dict(info, reused=False, render_seconds=r.render_seconds))
 
 
@@ -620,9 +645,9 @@ def _clean(x):
 
 def run_study(*, ndfs, runs, skipped, roughness, masking, seed, steps, resolution, threads, device="cpu",
               ref_kind="furnace", ref_arg=None, reference_image=None, target_rmse=None, out=".", log=None,
-              samplers=None) -> dict:
+              samplers=None, pending: list | None = None) -> dict:
     """Run every (ndf, sampler) of ``runs`` progressively over ``steps`` against the reference
-    and return the report (what the JSON holds)."""
+    and return the report (what the JSON holds). ``pending``: see :func:`self_reference`."""
     results, references = [], {}
     for ndf in ndfs:
         samplers = [s for n, s in runs if n == ndf]
@@ -635,7 +660,8 @@ def run_study(*, ndfs, runs, skipped, roughness, masking, seed, steps, resolutio
         elif ref_kind == "exr":
             ref = image_reference(base, reference_image, "exr", {"kind": "exr", "path": str(ref_arg)})
         else:
-            ref = self_reference(base, int(ref_arg), seed=seed, out=out, threads=threads, device=device, log=log)
+            ref = self_reference(base, int(ref_arg), seed=seed, out=out, threads=threads, device=device, log=log,
+                                 pending=pending)
         references[ndf] = ref.info
         jobs = []
         for sampler in samplers:

@@ -63,6 +63,9 @@ U_STEP = 2.0**-23  # perturbation of u: two steps of the renderer's 24-bit rando
 COND_TOL = 1e-4  # float64 change under 1-ulp input perturbations above which a value is ill-conditioned
 FLOOR = 1e-9  # values below this are compared in absolute terms (see the module docstring)
 PERTURBATIONS = 16  # perturbed copies per input (3 structured + random sign patterns, alpha up / down)
+#: Perturbed copies evaluated per launch (the default's 8 per sign are one launch): bounds the
+#: sweep's memory whatever --perturbations is.
+PERTURBATION_CHUNK = 8
 UNIT_TOL = {"float32": 1e-5, "float64": 1e-6}  # | |w| - 1 | allowed (inputs are unit to ~1e-7 only)
 ALBEDO_TOL = 1e-4  # E(mu) > 1 + ALBEDO_TOL counts as creating energy (quadrature error ~1e-6)
 #: float32 albedo is judged for mu_o >= ALBEDO_MU32 only: below, wi = reflect(wo, m) is so close to
@@ -234,13 +237,13 @@ METRICS = {"rel": _rel, "dir": _dist, "lambda": _lam}
 _U_SIGNS = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]])
 
 
-def _perturb(arrays, kinds, k, rng):
-    """k copies of the inputs. Directions: every component x (1 + s 2^-24), one float32 ulp; copy
-    0 moves every component up, copy 1 down (the direction leaves unit length: the dominant
-    sensitivity of sin^2 = x^2 + y^2 forms), copy 2 up for the first direction array and down
-    for the second, further copies random signs. u: +-2^-23 (two steps of the renderer's 24-bit
-    random numbers, kept in [0, 1]), all four sign combinations. Table rows: one random ulp
-    pattern per call."""
+def _perturb(arrays, kinds, k, rng, start=0):
+    """k copies of the inputs, copies ``start`` to ``start + k - 1`` of the sequence. Directions:
+    every component x (1 + s 2^-24), one float32 ulp; copy 0 moves every component up, copy 1
+    down (the direction leaves unit length: the dominant sensitivity of sin^2 = x^2 + y^2 forms),
+    copy 2 up for the first direction array and down for the second, further copies random signs.
+    u: +-2^-23 (two steps of the renderer's 24-bit random numbers, kept in [0, 1]), all four sign
+    combinations. Table rows: one random ulp pattern per call."""
     out = []
     j = 0
     for x, kind in zip(arrays, kinds):
@@ -253,12 +256,12 @@ def _perturb(arrays, kinds, k, rng):
         s = rng.choice((-1.0, 1.0), size=(k,) + x.shape)
         if kind == "u":
             for i in range(k):
-                s[i] = _U_SIGNS[i % 4]
+                s[i] = _U_SIGNS[(start + i) % 4]
             y = np.clip(x[None] + s * U_STEP, 0.0, 1.0)
         else:
             fixed = (1.0, -1.0, 1.0 if j % 2 == 0 else -1.0)
-            for i in range(min(k, 3)):
-                s[i] = fixed[i]
+            for i in range(max(0, min(k, 3 - start))):
+                s[i] = fixed[start + i]
             j += 1
             y = x[None] * (1.0 + s * ULP)
         out.append(y.reshape(-1, x.shape[-1]))
@@ -269,7 +272,9 @@ def compare(call, arrays, kinds, alpha, metrics: dict, rng, k=PERTURBATIONS):
     """Run ``call(precision, alpha, *arrays) -> {name: array}`` in float32 and float64 (same
     float32-representable inputs), and float64 under 1-ulp perturbations of the inputs and of
     alpha. Returns {name: (v32, v64, err, cond)} with err the float32 error and cond the largest
-    float64 change under the perturbations (same metric)."""
+    float64 change under the perturbations (same metric). The k/2 perturbed copies of each sign
+    are evaluated :data:`PERTURBATION_CHUNK` at a time (one launch each), so memory does not grow
+    with k and Ctrl-C is seen between launches."""
     v32 = call("float32", alpha, *arrays)
     v64 = call("float64", alpha, *arrays)
     n = len(next(a for a, kd in zip(arrays, kinds) if a is not None and kd != "row"))
@@ -277,12 +282,14 @@ def compare(call, arrays, kinds, alpha, metrics: dict, rng, k=PERTURBATIONS):
     half = max(1, k // 2)
     for sign in (1.0, -1.0):
         ap = alpha * (1.0 + sign * ULP)
-        vp = call("float64", ap, *_perturb(arrays, kinds, half, rng))
-        for name, metric in metrics.items():
-            ref = v64[name]
-            got = vp[name].reshape((half,) + ref.shape)
-            d = np.max(np.stack([METRICS[metric](got[i], ref) for i in range(half)]), axis=0)
-            cond[name] = np.maximum(cond[name], d)
+        for start in range(0, half, PERTURBATION_CHUNK):
+            m = min(PERTURBATION_CHUNK, half - start)
+            vp = call("float64", ap, *_perturb(arrays, kinds, m, rng, start))
+            for name, metric in metrics.items():
+                ref = v64[name]
+                got = vp[name].reshape((m,) + ref.shape)
+                d = np.max(np.stack([METRICS[metric](got[i], ref) for i in range(m)]), axis=0)
+                cond[name] = np.maximum(cond[name], d)
     return {name: (v32[name], v64[name], METRICS[metrics[name]](v32[name], v64[name]), cond[name]) for name in metrics}
 
 
@@ -1112,14 +1119,17 @@ def _jsonable(x):
 
 
 def write_outputs(result, out_dir) -> list[Path]:
-    """``stability.json`` (everything) and ``stability.md`` in ``out_dir``; written atomically."""
+    """``stability.json`` (everything) and ``stability.md`` in ``out_dir``: written atomically
+    and together (:func:`wpt.io.atomic.together`), so an error or Ctrl-C leaves neither."""
+    from wpt.io.atomic import together, write_atomic  # lazy: the report's summaries need no I/O
+
     out = Path(out_dir)
+    texts = (("stability.json", json.dumps(_jsonable(result), indent=1)),
+             ("stability.md", format_markdown(result)))
     paths = []
-    for name, text in (("stability.json", json.dumps(_jsonable(result), indent=1)),
-                       ("stability.md", format_markdown(result))):
-        p = out / name
-        tmp = out / f".{name}.tmp"
-        tmp.write_text(text)
-        tmp.replace(p)
-        paths.append(p)
+    with together():
+        for name, text in texts:
+            p = out / name
+            write_atomic(p, lambda tmp, text=text: Path(tmp).write_text(text))
+            paths.append(p)
     return paths

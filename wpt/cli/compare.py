@@ -14,7 +14,9 @@ import os
 import sys
 from pathlib import Path
 
+from wpt import limits
 from wpt.errors import WptError
+from wpt.io.atomic import together
 
 EXIT_DIFFERS = 1
 
@@ -42,8 +44,10 @@ def add_parser(subparsers, formatter_class) -> None:
             "pixel noise is assumed independent from pixel to pixel; |z| > 3 (marked *) is a "
             "difference that noise is unlikely to explain."
         ),
-        epilog=_flip_note() + " Exit status: 0; 1 if --max-rel-diff is exceeded; 2 for bad files, "
-                              "sizes, channels, flags or empty masks.",
+        epilog=_flip_note() + f" Memory: about {limits.COMPARE_BYTES_PER_PIXEL} bytes per pixel, plus "
+                              "one per region, must be available, else nothing is computed. Exit status: 0; 1 if "
+                              "--max-rel-diff is exceeded; 2 for bad files, sizes, channels, flags, empty "
+                              "masks or too little memory.",
         formatter_class=formatter_class,
     )
     p.add_argument("candidate", metavar="CANDIDATE", help="The image under test (EXR or any image file).")
@@ -60,8 +64,10 @@ def add_parser(subparsers, formatter_class) -> None:
                         "the whole image's for an image without a ladder layout.")
     p.add_argument("--ladder", metavar="A:B|A:B:N|R[,R...]|none", default=None,
                    help="Roughness values of a default-ladder image without wpt metadata (e.g. from "
-                        "Mitsuba), as for 'wpt render --roughness'; overrides the metadata; 'none' "
-                        "compares the whole image only (default: from the files' wpt metadata).")
+                        f"Mitsuba), as for 'wpt render --roughness' (at most {limits.MAX_RUNGS}; so is the "
+                        "metadata's "
+                        "list); overrides the metadata; 'none' compares the whole image only (default: "
+                        "from the files' wpt metadata).")
     p.add_argument("--rows", metavar="ROW[,ROW...]", default=None,
                    help="Ladder rows from bottom to top (metal, plastic) for --ladder (default: metal).")
     p.add_argument("--shrink", type=float, metavar="F", default=0.1,
@@ -239,8 +245,8 @@ def _print_report(args, w, h, layout, source, explicit_given, stats, with_flip, 
 
 def _write_heatmaps(heat_path: Path, cand, ref, heatmap_range, flip_map, flip_mean) -> dict:
     """Writes the relative-error heatmap (colour-bar half range ``heatmap_range``, default from
-    the errors) and, with a FLIP map, its heatmap next to it; prints where. Returns the
-    JSON record of what was written."""
+    the errors) and, with a FLIP map, its heatmap next to it. Returns the JSON record of what
+    was written (:func:`_print_heatmaps` prints it)."""
     from wpt.analysis import compare as cmp
     from wpt.io import images as image_io
 
@@ -248,15 +254,22 @@ def _write_heatmaps(heat_path: Path, cand, ref, heatmap_range, flip_map, flip_me
     half = heatmap_range if heatmap_range is not None else cmp.nice_range(rel)
     labels = ["+" + cmp.format_percent(half), "0", "-" + cmp.format_percent(half)]
     image_io.write_png_rgb8(heat_path, cmp.heatmap_image(rel, -half, half, cmp.DIVERGING, labels))
-    print(f"heatmap: {heat_path} (relative error (c-r)/(r+{cmp.REL_EPS:g}), colour bar "
-          f"±{cmp.format_percent(half)})")
     heat_info = {"path": str(heat_path), "range": half, "eps": cmp.REL_EPS}
     if flip_map is not None:
         fp = _flip_path(heat_path)
         image_io.write_png_rgb8(fp, cmp.heatmap_image(flip_map, 0.0, 1.0, cmp.MAGMA, ["1", "0.5", "0"]))
-        print(f"FLIP map: {fp} (HDR-FLIP, mean {flip_mean:.4f})")
         heat_info["flip_path"] = str(fp)
     return heat_info
+
+
+def _print_heatmaps(heat_info: dict, flip_mean) -> None:
+    """Prints where :func:`_write_heatmaps` wrote (once the files are in place)."""
+    from wpt.analysis import compare as cmp
+
+    print(f"heatmap: {heat_info['path']} (relative error (c-r)/(r+{heat_info['eps']:g}), colour bar "
+          f"±{cmp.format_percent(heat_info['range'])})")
+    if "flip_path" in heat_info:
+        print(f"FLIP map: {heat_info['flip_path']} (HDR-FLIP, mean {flip_mean:.4f})")
 
 
 def _print_verdict(checked, failed, regions, max_rel_diff: float) -> None:
@@ -333,6 +346,7 @@ def run(args) -> int:
         notes += _ladder_mismatch_notes(layout, cand_meta, ref_meta)
     else:
         layout, source = _metadata_layout(cand_meta, ref_meta, args.candidate, args.reference)
+    _check_memory(layout, w, h)
     regions = _nonempty_regions(layout, w, h, args.shrink, notes)
     masks: dict[str, object] = {reg.name: reg.mask for reg in regions}
     flip_map, flip_mean = _flip_map(cand, ref) if heat_path is not None else (None, None)
@@ -346,35 +360,53 @@ def run(args) -> int:
     failed = cmp.exceeding(checked, args.max_rel_diff) if args.max_rel_diff is not None else []
 
     _print_report(args, w, h, layout, source, explicit_given, stats, flip_map is not None, notes)
-    heat_info = None
-    if heat_path is not None:
-        heat_info = _write_heatmaps(heat_path, cand, ref, args.heatmap_range, flip_map, flip_mean)
+    with together():  # the heatmaps and the JSON appear together, or none (an error, Ctrl-C)
+        heat_info = None
+        if heat_path is not None:
+            heat_info = _write_heatmaps(heat_path, cand, ref, args.heatmap_range, flip_map, flip_mean)
+        status = EXIT_DIFFERS if failed else 0
+        if json_path is not None:
+            _write_json(json_path, _payload(args, w, h, layout, source, stats, regions, flip_mean, heat_info,
+                                            failed, status, notes))
+    if heat_info is not None:
+        _print_heatmaps(heat_info, flip_mean)
     if args.max_rel_diff is not None:
         _print_verdict(checked, failed, regions, args.max_rel_diff)
-
-    status = EXIT_DIFFERS if failed else 0
     if json_path is not None:
-        payload = {
-            "candidate": str(args.candidate),
-            "reference": str(args.reference),
-            "width": w,
-            "height": h,
-            "ladder": None if layout is None else {
-                "roughness": list(layout.roughness), "rows": list(layout.rows), "source": source,
-                "shrink": args.shrink,
-            },
-            "definitions": _json_definitions(),
-            "regions": _region_dicts(stats, regions),
-            "flip": {"available": cmp.flip_available(), "mean": flip_mean},
-            "heatmap": heat_info,
-            "max_rel_diff": args.max_rel_diff,
-            "failed": [s.name for s in failed],
-            "exit_status": status,
-            "notes": notes,
-        }
-        _write_json(json_path, payload)
         print(f"json: {json_path}")
     return status
+
+
+def _check_memory(layout, w: int, h: int) -> None:
+    """The memory of the comparison of two w x h images (one mask per region of ``layout``),
+    checked before the masks are made (:mod:`wpt.limits`)."""
+    regions = 0 if layout is None else len(layout.roughness) * len(layout.rows) + 2
+    per_pixel = limits.COMPARE_BYTES_PER_PIXEL + regions
+    limits.check_memory(f"comparing {w}x{h} images" + (f" in {regions} regions" if regions else ""), w * h * per_pixel)
+
+
+def _payload(args, w, h, layout, source, stats, regions, flip_mean, heat_info, failed, status, notes) -> dict:
+    """The ``--json`` file's record."""
+    from wpt.analysis import compare as cmp
+
+    return {
+        "candidate": str(args.candidate),
+        "reference": str(args.reference),
+        "width": w,
+        "height": h,
+        "ladder": None if layout is None else {
+            "roughness": list(layout.roughness), "rows": list(layout.rows), "source": source,
+            "shrink": args.shrink,
+        },
+        "definitions": _json_definitions(),
+        "regions": _region_dicts(stats, regions),
+        "flip": {"available": cmp.flip_available(), "mean": flip_mean},
+        "heatmap": heat_info,
+        "max_rel_diff": args.max_rel_diff,
+        "failed": [s.name for s in failed],
+        "exit_status": status,
+        "notes": notes,
+    }
 
 
 def _nonempty_regions(layout, w: int, h: int, shrink: float, notes: list[str]) -> list:

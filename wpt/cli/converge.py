@@ -11,7 +11,7 @@ import os
 import sys
 from pathlib import Path
 
-from wpt import names
+from wpt import limits, names
 from wpt.errors import WptError
 
 NAME = "converge"
@@ -40,22 +40,28 @@ def add_parser(subparsers, formatter_class) -> None:
     p.add_argument("--ndf", metavar="NAME[,NAME...]|all", default="ggx",
                    help=f"NDF(s) to measure ({NDF_NAMES_HELP}); 'all' runs every one.")
     p.add_argument("--roughness", metavar="A:B|A:B:N|R[,R...]", default="0.1:0.9",
-                   help="Ladder roughness values in [0, 1] (as for wpt render); alpha = roughness squared.")
+                   help="Ladder roughness values in [0, 1] (as for wpt render, at most "
+                        f"{limits.MAX_RUNGS}); alpha = roughness squared.")
     p.add_argument("--sampler", metavar="NAME[,NAME...]", default=DEFAULT_SAMPLERS,
                    help=f"Samplers to compare ({SAMPLER_NAMES_HELP}). A sampler an NDF lacks (vndf for phong "
                         "and gaussian) is an error with one --ndf if you named it, and is skipped with a note "
                         "otherwise.")
     p.add_argument("--spp", metavar="A:B", default="1:1024",
-                   help="Progressive steps: A, 2A, 4A, ... up to B samples per pixel (B/A a power of two).")
+                   help="Progressive steps: A, 2A, 4A, ... up to B samples per pixel (B/A a power of two, "
+                        f"B at most {limits.MAX_SPP}).")
     p.add_argument("--reference", metavar="furnace|PATH.exr|self:N", default="furnace",
                    help="What the errors are measured against: 'furnace' (exact white furnace, rendered "
                         "instead of the gold ladder), an EXR of the same size (the gold ladder is rendered), "
                         "or 'self:N', an N-spp wpt render of the same ladder with the NDF's default sampler "
-                        "and seed + 1, cached in --out and reused.")
+                        f"and seed + 1 (N at most {limits.MAX_SPP}), cached in --out and reused; a reference "
+                        "with a NaN or infinite pixel is an error.")
     p.add_argument("--resolution", metavar="WxH", default=None,
-                   help="Image size (same camera and horizontal field of view) (default: 128 px per rung x 256).")
+                   help=f"Image size (same camera and horizontal field of view), at most {limits.MAX_SIDE} px a "
+                        f"side and {limits.MAX_PIXELS} pixels; the study (a renderer per sampler, and per rung for "
+                        "the furnace) must fit in the memory available (default: 128 px per rung x 256).")
     p.add_argument("--threads", type=int, metavar="N", default=None,
-                   help=f"CPU render threads (default: all cores, {os.cpu_count() or 1} here).")
+                   help=f"CPU render threads, at most {limits.MAX_THREADS} "
+                        f"(default: all cores, {os.cpu_count() or 1} here).")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu",
                    help="Warp device; cuda only when Warp finds a CUDA device.")
     p.add_argument("--seed", type=int, metavar="S", default=0, help="Random seed of the measured renders.")
@@ -83,11 +89,13 @@ def plan(args) -> dict:
 
     a, b = cv.parse_spp_range(args.spp)
     roughness = sc.parse_roughness(args.roughness)
+    limits.check_cap("number of roughness values", len(roughness), limits.MAX_RUNGS)
     resolution = parse_resolution(args.resolution) if args.resolution is not None else None
     sc.check_seed(args.seed)
-    threads = args.threads if args.threads is not None else (os.cpu_count() or 1)
+    threads = args.threads if args.threads is not None else min(os.cpu_count() or 1, limits.MAX_THREADS)
     if threads < 1:
         raise WptError(f"threads must be >= 1 (got {threads})")
+    limits.check_cap("threads", threads, limits.MAX_THREADS)
     if args.target_rmse is not None and not (args.target_rmse > 0 and args.target_rmse < float("inf")):
         raise WptError(f"--target-rmse must be a positive number (got {args.target_rmse!r})")
     ref_kind, ref_arg = cv.parse_reference(args.reference)
@@ -108,15 +116,24 @@ def plan(args) -> dict:
                 skipped.append({"ndf": n, "sampler": s, "reason": f"{n} has no {s} sampler"})
     if not runs:
         raise WptError(f"no sampler of {args.sampler!r} is available for NDF {args.ndf!r}")
+    w, h = resolution if resolution is not None else (sc.RUNG_WIDTH_PX * len(roughness), sc.ROW_HEIGHT_PX)
+    limits.check_render_size(w, h)
+    limits.check_memory(f"a study of {len(runs)} run(s) at {w}x{h}",
+                        cv.study_bytes(runs, len(roughness), 1, w, h, ref_kind))
     check_device(args.device)
     reference_image = None
     if ref_kind == "exr":
+        import numpy as np
+
         from wpt.io import images as image_io
         reference_image, _ = image_io.read_rgb(ref_arg)
-        w, h = resolution if resolution is not None else (sc.RUNG_WIDTH_PX * len(roughness), sc.ROW_HEIGHT_PX)
         if reference_image.shape[:2] != (h, w):
             raise WptError(f"reference {str(ref_arg)!r} is {reference_image.shape[1]}x{reference_image.shape[0]}, "
                            f"the render is {w}x{h} (a reference EXR must have the same size; see --resolution)")
+        bad = int(np.count_nonzero(~np.isfinite(reference_image).all(axis=2)))
+        if bad:
+            raise WptError(f"reference {str(ref_arg)!r}: {bad} pixel{'s are' if bad != 1 else ' is'} "
+                           "NaN or infinite")
     out = Path(args.out)
     check_out_dir(out)
     return dict(steps=cv.doubling_steps(a, b), roughness=roughness, resolution=resolution, threads=threads,
@@ -137,18 +154,23 @@ def run(args) -> int:
 
     p = plan(args)
     from wpt.cli.flags import init_warp_quietly
+    from wpt.io.atomic import together
 
     init_warp_quietly()
+    pending: list = []  # the self reference's cache file, written with the outputs
     report = cv.run_study(
         ndfs=p["ndfs"], runs=p["runs"], skipped=p["skipped"], roughness=p["roughness"], masking=args.masking,
         seed=args.seed, steps=p["steps"], resolution=p["resolution"], threads=p["threads"], device=args.device,
         ref_kind=p["ref_kind"], ref_arg=p["ref_arg"], reference_image=p["reference_image"],
         target_rmse=args.target_rmse, out=p["out"], log=lambda msg: print(msg, file=sys.stderr, flush=True),
-        samplers=p["samplers"],
+        samplers=p["samplers"], pending=pending,
     )
     report["command"] = command_line(args)
     stem = cv.output_stem(report, p["explicit_samplers"])
-    files = cv.write_outputs(p["out"], stem, report)
+    with together():  # the outputs and the reference's cache appear together, or none (Ctrl-C)
+        for write in pending:
+            write()
+        files = cv.write_outputs(p["out"], stem, report)
     print(cv.format_table(report))
     for f in files:
         print(f, flush=True)

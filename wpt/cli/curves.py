@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from wpt import limits
+
 NAME = "curves"
 
 
@@ -30,7 +32,8 @@ def add_parser(subparsers, formatter_class):
                         "and gaussian (exp(-(theta/alpha)^2)), both with peak 1, as <name>_unnormalized columns.")
     p.add_argument("--log", action="store_true", default=False, help="Logarithmic D axis in the plot.")
     p.add_argument("--samples", type=int, metavar="N", default=721,
-                   help="Number of theta_h values, evenly spaced over [-90, 90] including both ends.")
+                   help="Number of theta_h values, evenly spaced over [-90, 90] including both ends "
+                        f"(3 to {limits.MAX_CURVE_SAMPLES}).")
     p.add_argument("--out", metavar="DIR", default="outputs/", help="Output folder (created if missing).")
     return p
 
@@ -44,6 +47,10 @@ def run(args) -> int:
     ndfs = parse_ndfs(args.ndf)
     if args.samples < 3:
         raise WptError(f"samples must be >= 3 (got {args.samples})")
+    limits.check_cap("samples", args.samples, limits.MAX_CURVE_SAMPLES)
+    columns = 1 + len(ndfs) + (sum(n in ndfs for n in figures.UNNORMALIZED) if args.unnormalized else 0)
+    limits.check_memory(f"{args.samples} samples of {columns - 1} curve(s)",
+                        args.samples * columns * limits.CURVE_BYTES_PER_VALUE)
     if args.unnormalized and not any(n in ndfs for n in figures.UNNORMALIZED):
         raise WptError("--unnormalized adds the article forms of phong and gaussian; "
                        f"--ndf {args.ndf!r} has neither")
@@ -57,11 +64,14 @@ def run(args) -> int:
     tag = "all" if list(ndfs) == list(NDFS) else "+".join(ndfs)
     stem = f"curves_{tag}_r{roughness!r}"
     stem += ("_unnormalized" if args.unnormalized else "") + ("_log" if args.log else "")
-    csv = out / f"{stem}.csv"
-    figures.write_csv(csv, cols)
+    csv, png = out / f"{stem}.csv", out / f"{stem}.png"
+    from wpt.io.atomic import together
+
+    with together():  # the CSV and the PNG appear together, or neither (an error, Ctrl-C)
+        figures.write_csv(csv, cols)
+        plotted = figures.plot_curves(png, cols, ndfs, roughness, log=args.log)
     print(csv, flush=True)
-    png = out / f"{stem}.png"
-    if figures.plot_curves(png, cols, ndfs, roughness, log=args.log):
+    if plotted:
         print(png, flush=True)
     else:
         print(f"wpt: matplotlib is not installed, so no PNG was written; {figures.PLOT_HINT}", file=sys.stderr)

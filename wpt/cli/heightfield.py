@@ -6,7 +6,14 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from wpt import limits
+
 NAME = "heightfield"
+
+#: Grid sizes N of ``--size`` (N x N vertices).
+MIN_SIZE, MAX_SIZE = 8, 8192
+#: Histogram bins of ``--bins``.
+MIN_BINS, MAX_BINS = 2, 100_000
 
 
 def add_parser(subparsers, formatter_class):
@@ -29,7 +36,9 @@ def add_parser(subparsers, formatter_class):
                         "uniform heights.")
     p.add_argument("--roughness", metavar="R", default="0.5",
                    help="Perceptual roughness r in (0, 1]; the heights are scaled to alpha = r^2.")
-    p.add_argument("--size", type=int, metavar="N", default=512, help="Grid size N (N x N vertices, periodic).")
+    p.add_argument("--size", type=int, metavar="N", default=512,
+                   help=f"Grid size N (N x N vertices, periodic; {MIN_SIZE} to {MAX_SIZE}, and about "
+                        f"{limits.HEIGHTFIELD_BYTES_PER_VERTEX} N^2 bytes must be available).")
     p.add_argument("--seed", type=int, metavar="S", default=0, help="Random seed.")
     action = p.add_argument(
         "--correlation", type=float, metavar="L", default=None,
@@ -38,7 +47,7 @@ def add_parser(subparsers, formatter_class):
     action.shown_default = (f"{DEFAULT_CORRELATION['gaussian']:g} for gaussian, "
                             f"{DEFAULT_CORRELATION['uniform']:g} (i.i.d.) for uniform")
     action = p.add_argument("--bins", type=int, metavar="N", default=None,
-                            help="Histogram bins over theta_h in [0, 90] degrees.")
+                            help=f"Histogram bins over theta_h in [0, 90] degrees ({MIN_BINS} to {MAX_BINS}).")
     action.shown_default = "1 degree wide, narrower (atan(alpha)/5) for alpha < 0.0875"
     p.add_argument("--out", metavar="DIR", default="outputs/", help="Output folder (created if missing).")
     return p
@@ -51,14 +60,16 @@ def run(args) -> int:
     from wpt.scene import check_seed
 
     roughness = figures.parse_single_roughness(args.roughness)
-    if not 8 <= args.size <= 8192:
-        raise WptError(f"size must be between 8 and 8192 (got {args.size})")
+    if not MIN_SIZE <= args.size <= MAX_SIZE:
+        raise WptError(f"size must be between {MIN_SIZE} and {MAX_SIZE} (got {args.size})")
+    limits.check_memory(f"a heightfield of {args.size}x{args.size}",
+                        args.size * args.size * limits.HEIGHTFIELD_BYTES_PER_VERTEX)
     check_seed(args.seed)
     corr = args.correlation if args.correlation is not None else figures.DEFAULT_CORRELATION[args.heights]
     if not (corr >= 0.0 and corr <= args.size / 8):
         raise WptError(f"correlation must be between 0 and size/8 = {args.size / 8:g} cells (got {corr!r})")
-    if args.bins is not None and not 2 <= args.bins <= 100000:
-        raise WptError(f"bins must be between 2 and 100000 (got {args.bins})")
+    if args.bins is not None and not MIN_BINS <= args.bins <= MAX_BINS:
+        raise WptError(f"bins must be between {MIN_BINS} and {MAX_BINS} (got {args.bins})")
     out = Path(args.out)
     check_out_dir(out)
 
@@ -68,11 +79,14 @@ def run(args) -> int:
     for line in figures.summary_lines(study["summary"]):
         print(line, flush=True)
     stem = f"heightfield_{args.heights}_r{roughness!r}_c{corr:g}_n{args.size}_s{args.seed}"
-    csv = out / f"{stem}.csv"
-    figures.write_csv(csv, study["columns"])
+    csv, png = out / f"{stem}.csv", out / f"{stem}.png"
+    from wpt.io.atomic import together
+
+    with together():  # the CSV and the PNG appear together, or neither (an error, Ctrl-C)
+        figures.write_csv(csv, study["columns"])
+        plotted = figures.plot_heightfield(png, study)
     print(csv, flush=True)
-    png = out / f"{stem}.png"
-    if figures.plot_heightfield(png, study):
+    if plotted:
         print(png, flush=True)
     else:
         print(f"wpt: matplotlib is not installed, so no PNG was written; {figures.PLOT_HINT}", file=sys.stderr)

@@ -285,3 +285,18 @@ def test_thread_count_is_capped(tmp_path, capsys):
     rc, _, err = run_main(["render", "--threads", "100000", "--out", str(tmp_path)], capsys)
     assert rc == 2
     one_error_line(err, "100000", str(limits.MAX_THREADS))
+
+
+def test_an_image_too_large_is_refused_before_it_is_read(tmp_path, monkeypatch):
+    import numpy as np
+
+    path = tmp_path / "a.exr"
+    images.write_exr(path, np.zeros((40, 50, 3), np.float32))
+    monkeypatch.setattr(limits, "MAX_PIXELS", 1000)
+    for read in (images.read_exr, images.read_rgb):
+        with pytest.raises(WptError, match=r"a\.exr: image of 50x40 = 2000 pixels is more than the maximum 1000"):
+            read(path)
+    monkeypatch.setattr(limits, "available_memory", lambda: 4096)
+    monkeypatch.setattr(limits, "MAX_PIXELS", 2**28)
+    with pytest.raises(WptError, match=r"a\.exr: reading 50x40 needs about"):
+        images.read_rgb(path)

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from wpt import limits
 from wpt.errors import WptError
 from wpt.io.atomic import write_atomic
 
@@ -110,7 +111,11 @@ def _open_image(oiio, path: Path):
 
 
 def _read_pixels(oiio, inp, spec, path: Path):
-    """All pixels as float32 (H, W, C) and the metadata dict of an open image."""
+    """All pixels as float32 (H, W, C) and the metadata dict of an open image, once its size is
+    known to fit the caps and the memory (a huge file is refused before it is read)."""
+    limits.check_render_size(int(spec.width), int(spec.height), f"{path}: image", memory=False)
+    limits.check_memory(f"{path}: reading {spec.width}x{spec.height}",
+                        int(spec.width) * int(spec.height) * max(int(spec.nchannels), 1) * 8)
     pixels = inp.read_image(oiio.FLOAT)
     if pixels is None:
         raise WptError(f"{path}: cannot read pixels ({inp.geterror() or oiio.geterror()})")

@@ -209,3 +209,17 @@ def test_relative_links_resolve_inside_the_repository():
             assert file.is_relative_to(ROOT) and file.exists(), (path.name, target)
             if anchor and file.suffix == ".md":
                 assert anchor in anchors(file), (path.name, target)
+
+
+def test_reliability_names_only_tests_that_exist():
+    """Each test docs/reliability.md names (``test_{a,b}_x`` stands for ``test_a_x`` and ``test_b_x``)
+    is defined in one of the tests/test_faults_*.py files."""
+    defined = set()
+    for path in (ROOT / "tests").glob("test_faults_*.py"):
+        defined |= set(re.findall(r"^def (test_\w+)", path.read_text(encoding="utf-8"), re.M))
+    named = set()
+    for name in re.findall(r"`(test_[\w{},]+)`", read("docs/reliability.md")):
+        m = re.fullmatch(r"(\w*)\{([\w,]+)\}(\w*)", name)
+        named |= {f"{m[1]}{alt}{m[3]}" for alt in m[2].split(",")} if m else {name}
+    assert len(named) > 40
+    assert sorted(named - defined) == []

@@ -155,7 +155,8 @@ def test_stability_refuses_renders_bigger_than_the_memory(tmp_path, capsys, litt
 
 def test_compare_refuses_images_bigger_than_the_memory(tmp_path, capsys, monkeypatch):
     a = write_exr(tmp_path / "a.exr", np.ones((256, 512, 3)))
-    monkeypatch.setattr(limits, "available_memory", lambda: 2**20)
+    # room to read each image (3 MiB; checked by the reader) but not for the comparison
+    monkeypatch.setattr(limits, "available_memory", lambda: 8 * 2**20)
     rc, _, err = run_cli(["compare", a, a, "--ladder", "0.1:0.9", "--json", tmp_path / "c.json"], capsys)
     assert_one_line_error(rc, err, "comparing 512x256 images in 11 regions needs about")
     assert not (tmp_path / "c.json").exists()

@@ -2,7 +2,11 @@
 
 Each method runs the renderer's own Warp functions (:mod:`wpt.core.bsdf`) in a kernel
 (:mod:`wpt.core.runner`); ``precision="float64"`` runs the same generic functions in double
-precision. Arguments are checked first; a bad one raises :class:`wpt.errors.WptError` naming it.
+precision. Arguments are checked first; a bad one raises :class:`wpt.errors.WptError` naming it:
+roughness or alpha a finite number in [0, 1], eta (RGB) finite > 0, k finite >= 0, base in [0, 1],
+coat_ior finite > 0, names known; wo, wi (N, 3) finite in the chosen precision and not the zero
+vector (used as given, not normalized), u (N, 2) finite, the same N for every array
+(:func:`wpt.core.runner.check_arrays`).
 """
 
 from __future__ import annotations
@@ -40,21 +44,22 @@ class Bsdf:
     def is_delta(self) -> bool:
         return self.alpha < DELTA_ALPHA and self.kind != "diffuse"
 
-    def _run(self, op, wo, wi, u):
-        return runner.run_bsdf(op, self.ids, self.params, wo, wi, u, self.precision, self.row)
+    def _run(self, op, **arrays):
+        a = runner.check_arrays(self.precision, **arrays)
+        return runner.run_bsdf(op, self.ids, self.params, a["wo"], a.get("wi"), a.get("u"), self.precision, self.row)
 
     def eval(self, wo, wi) -> np.ndarray:
         """f(wo, wi) |cos theta_i|, shape (N, 3) (0 for a delta lobe)."""
-        return self._run("eval", wo, wi, None)[0]
+        return self._run("eval", wo=wo, wi=wi)[0]
 
     def pdf(self, wo, wi) -> np.ndarray:
         """Density of ``sample`` at wi per unit solid angle, shape (N,)."""
-        return self._run("pdf", wo, wi, None)[1]
+        return self._run("pdf", wo=wo, wi=wi)[1]
 
     def sample(self, wo, u):
         """(wi, weight, pdf): wi (N, 3) (zero vector for a failed sample), weight = f |cos_i| / pdf
         (N, 3), pdf (N,) (0 for delta samples, whose weight is F)."""
-        res = self._run("sample", wo, None, u)
+        res = self._run("sample", wo=wo, u=u)
         return res[0], res[2], res[1]
 
 
@@ -62,13 +67,9 @@ def _alpha(roughness, alpha) -> float:
     if roughness is not None and alpha is not None:
         raise WptError("give either roughness or alpha, not both")
     if alpha is None:
-        roughness = 0.5 if roughness is None else roughness
-        if not 0.0 <= roughness <= 1.0:
-            raise WptError(f"roughness {roughness} is outside [0, 1]")
-        alpha = roughness * roughness
-    if not 0.0 <= alpha <= 1.0:
-        raise WptError(f"alpha {alpha} is outside [0, 1]")
-    return float(alpha)
+        r = runner.check_number("roughness", 0.5 if roughness is None else roughness, 0.0, 1.0)
+        return r * r
+    return runner.check_number("alpha", alpha, 0.0, 1.0)
 
 
 def make(
@@ -98,6 +99,9 @@ def make(
     names.check("precision", precision, names.PRECISIONS)
     a = _alpha(roughness, alpha)
     sampler = names.check_sampler(ndf, sampler)
+    eta, k = runner.check_rgb("eta", eta, 0.0, open_lo=True), runner.check_rgb("k", k, 0.0)
+    base = runner.check_rgb("base", base, 0.0, 1.0)
+    coat_ior = runner.check_number("coat_ior", coat_ior, 0.0, open_lo=True)
     material = Material(kind=kind, ndf=ndf, roughness=float(np.sqrt(a)), alpha=a, sampler=sampler, masking=masking,
-                        fresnel=fresnel, eta=tuple(eta), k=tuple(k), base=tuple(base), coat_ior=coat_ior)
+                        fresnel=fresnel, eta=eta, k=k, base=base, coat_ior=coat_ior)
     return Bsdf(material, precision)

@@ -3,10 +3,15 @@
 Used by :class:`wpt.ndf.NdfApi` and :class:`wpt.bsdf.Bsdf` (and through them by tests, reports and
 outside tools). One module with two generic kernels, instantiated for float32 and float64, holds
 every registered NDF and material kind, so a process compiles it once.
+
+The API modules check their arguments with :func:`check_arrays` and :func:`check_number` before
+:func:`run_ndf` / :func:`run_bsdf`, which take what they are given (as the renderer's kernels do:
+the Warp functions themselves stay in bounds on any input, NaN included).
 """
 
 from __future__ import annotations
 
+import math
 import threading
 from typing import Any
 
@@ -17,6 +22,7 @@ from wpt import _warp
 from wpt.core import tables
 from wpt.core.bsdf import MaterialIds, make_bsdf
 from wpt.core.ndf import NDFS, REGISTRY, table_row
+from wpt.errors import WptError
 from wpt.names import SAMPLERS
 
 _FNS = make_bsdf([REGISTRY[n] for n in NDFS])
@@ -108,6 +114,74 @@ for _f, _v3, _v2, _ in _TYPES.values():
     )
 
 _lock = threading.Lock()
+
+
+def check_number(name: str, x, lo: float, hi: float = math.inf, open_lo: bool = False) -> float:
+    """``x`` as a float if it is finite and in [lo, hi] ((lo, hi] with ``open_lo``), else a
+    WptError naming ``name`` and the range."""
+    allowed = (f"in {'(' if open_lo else '['}{lo:g}, {hi:g}]" if math.isfinite(hi)
+               else f"{'>' if open_lo else '>='} {lo:g}")
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise WptError(f"{name} must be a finite number {allowed}, got {x!r}") from None
+    if not (math.isfinite(v) and (v > lo if open_lo else v >= lo) and v <= hi):
+        raise WptError(f"{name} must be a finite number {allowed}, got {v!r}")
+    return v
+
+
+def check_rgb(name: str, x, lo: float, hi: float = math.inf, open_lo: bool = False) -> tuple[float, float, float]:
+    """``x`` as three floats (RGB), each as :func:`check_number` allows."""
+    try:
+        v = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError):
+        v = None
+    if v is None or v.shape != (3,):
+        raise WptError(f"{name} must be 3 numbers (RGB), got {x!r}")
+    return tuple(check_number(f"{name}[{c}]", v[c], lo, hi, open_lo) for c in range(3))
+
+
+def _check_rows(name: str, x, npf, width: int) -> np.ndarray:
+    """One API array as (N, width) in the run's precision: finite there (1e39 overflows float32);
+    directions (width 3) not the zero vector. Samples u (width 2) are not range-checked: the
+    samplers' own guards for u outside [0, 1] stay reachable (tests/test_stability.py)."""
+    what = "directions" if width == 3 else "samples u"
+    try:
+        given = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise WptError(f"{name} must be an array of numbers ({what}), got {type(x).__name__}") from None
+    if given.shape == (width,):
+        given = given[None, :]
+    if given.ndim != 2 or given.shape[1] != width:
+        raise WptError(f"{name} must have shape (N, {width}) ({what}), got {given.shape}")
+    with np.errstate(over="ignore"):
+        arr = np.ascontiguousarray(given.astype(npf))
+    bad = np.flatnonzero(~np.all(np.isfinite(arr), axis=1))
+    if len(bad):
+        raise WptError(f"{name} row {bad[0]} is {_row_text(given, bad[0])}: {what} must be finite in "
+                       f"{np.dtype(npf).name} (no NaN or inf, |x| <= {float(np.finfo(npf).max):.3g})")
+    bad = np.flatnonzero(~np.any(arr != 0, axis=1)) if width == 3 else []
+    if len(bad):
+        raise WptError(f"{name} row {bad[0]} is the zero vector in {np.dtype(npf).name}: a direction needs a "
+                       "non-zero length (it is used as given, not normalized)")
+    return arr
+
+
+def _row_text(arr: np.ndarray, i: int) -> str:
+    """Row i of an array as "(a, b, c)", for messages."""
+    return "(" + ", ".join(f"{float(v):g}" for v in arr[i]) + ")"
+
+
+def check_arrays(precision: str, **arrays) -> dict[str, np.ndarray]:
+    """The API's checks of its array arguments, by their API names (``u`` holds samples, every
+    other name directions): each (N, 3) or (N, 2) and finite in ``precision``, directions not zero,
+    all with the same N; a WptError naming the argument otherwise. None is skipped."""
+    npf = _TYPES[precision][3]
+    out = {k: _check_rows(k, v, npf, 2 if k == "u" else 3) for k, v in arrays.items() if v is not None}
+    if len({len(v) for v in out.values()}) > 1:
+        raise WptError("the arrays must have the same number of rows, got "
+                       + ", ".join(f"{k}: {len(v)}" for k, v in out.items()))
+    return out
 
 
 def _vecs(x, n, dtype, vt, width=3):

@@ -38,6 +38,7 @@ from wpt.core.bsdf.material import (
     param3,
     params_record,
 )
+from wpt.core.ndf._common import table_pos
 from wpt.core.quadrature import reflect_h_grid
 from wpt.core.shading import DELTA_ALPHA, ONE_MINUS_EPS, PI, cosine_hemisphere_pdf, sample_cosine_hemisphere
 from wpt.io import cache
@@ -47,6 +48,7 @@ from wpt.io import cache
 def lerp_es(tab: wp.array2d(dtype=Any), row: int, mu: Any):
     """E_s(mu) of a plastic coat, linear in mu between the table's nodes mu_j = (j/(N_ES - 1))^2."""
     x = wp.sqrt(wp.clamp(mu, type(mu)(0.0), type(mu)(1.0))) * type(mu)(tables.N_ES - 1)  # guard: es-clamp-mu
+    x = table_pos(x, type(mu)(tables.N_ES - 1))  # NaN-safe whatever wp.clamp does with NaN
     i = wp.min(int(x), tables.N_ES - 2)  # guard: es-last-cell
     # linear in mu (not in sqrt(mu)), so that E_avg below is exact for what the kernel evaluates
     m0 = type(mu)(i * i) / type(mu)((tables.N_ES - 1) * (tables.N_ES - 1))

@@ -22,6 +22,16 @@ def clamp_alpha(alpha: Any):
 
 
 @wp.func
+def table_pos(x: Any, hi: Any):
+    """A table position x made safe for ``int(x)``: NaN and x < 0 become 0, x > hi (inf included)
+    becomes hi. int() of NaN, inf or a value beyond int's range is undefined in C and would index
+    outside the table; NaN fails every comparison, hence the negated test."""
+    if not (x >= type(x)(0.0)):  # NaN lands here too
+        return type(x)(0.0)
+    return wp.min(x, hi)
+
+
+@wp.func
 def tabulated_lambda(w: Any, alpha: Any, tab: wp.array2d(dtype=Any), row: int):
     """Smith Lambda from the row's G1 table on s = a/(1 + a), a = cot(theta)/alpha.
 
@@ -36,7 +46,7 @@ def tabulated_lambda(w: Any, alpha: Any, tab: wp.array2d(dtype=Any), row: int):
     den = z + a * st
     if z <= zero or den <= zero:  # guard: tab-lambda-horizon
         return type(alpha)(LAMBDA_MAX)
-    x = z / den * type(alpha)(tables.N_G1 - 1)
+    x = table_pos(z / den * type(alpha)(tables.N_G1 - 1), type(alpha)(tables.N_G1 - 1))
     i = wp.min(int(x), tables.N_G1 - 2)  # guard: tab-lambda-last-cell
     f = x - type(alpha)(i)
     g = (one - f) * tab[row, tables.TAB_G1 + i] + f * tab[row, tables.TAB_G1 + i + 1]

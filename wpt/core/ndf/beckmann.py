@@ -42,7 +42,7 @@ import numpy as np
 import warp as wp
 
 from wpt.core import tables
-from wpt.core.ndf._common import clamp_alpha, from_spherical, make_pdf_dcos, make_pdf_vndf
+from wpt.core.ndf._common import clamp_alpha, from_spherical, make_pdf_dcos, make_pdf_vndf, table_pos
 from wpt.core.shading import LAMBDA_MAX, ONE_MINUS_EPS, PI, SQRT_PI_INV, erfinv_, expm1_, log1p_, sin2_theta
 
 
@@ -241,10 +241,12 @@ def _tabulated_guess(cos_t: Any, sin_t: Any, e1: Any, tab: wp.array2d(dtype=Any)
     zero = type(e1)(0.0)
     one = type(e1)(1.0)
     fi = wp.clamp(sin_t / (one + cos_t), zero, one) * type(e1)(wp.static(tables.N_BV_S - 1))
+    fi = table_pos(fi, type(e1)(wp.static(tables.N_BV_S - 1)))  # NaN-safe whatever wp.clamp does with NaN
     i0 = wp.min(int(fi), wp.static(tables.N_BV_S - 2))
     wa = fi - type(e1)(i0)
     lg = wp.clamp(wp.log(e1 / (one - e1)), type(e1)(-BV_LMAX), type(e1)(BV_LMAX))
     fj = (lg + type(e1)(BV_LMAX)) * type(e1)(wp.static((tables.N_BV_L - 1) / (2.0 * BV_LMAX)))
+    fj = table_pos(fj, type(e1)(wp.static(tables.N_BV_L - 1)))
     j0 = wp.min(int(fj), wp.static(tables.N_BV_L - 2))
     wb = fj - type(e1)(j0)
     c = wp.static(tables.TAB_BV) + i0 * wp.static(tables.N_BV_L) + j0

@@ -32,7 +32,7 @@ import numpy as np
 import warp as wp
 
 from wpt.core import tables
-from wpt.core.ndf._common import clamp_alpha, from_spherical, tabulated_lambda
+from wpt.core.ndf._common import clamp_alpha, from_spherical, table_pos, tabulated_lambda
 from wpt.core.shading import MIN_ALPHA, ONE_MINUS_EPS, PI, sin2_theta
 
 
@@ -87,7 +87,7 @@ def pdf_dcos(wo: Any, wm: Any, alpha: Any, tab: wp.array2d(dtype=Any), row: int)
     v = s2 / (one + wm[2])
     th_max = tab[row, tables.TAB_THMAX]
     theta = wp.atan2(wp.sqrt(s2), wm[2])
-    j = int(theta / th_max * type(alpha)(tables.N_CDF - 1))
+    j = int(table_pos(theta / th_max * type(alpha)(tables.N_CDF - 1), type(alpha)(tables.N_CDF - 1)))
     if j >= tables.N_CDF - 1:  # guard: gaussian-pdf-last-cell
         if v >= tab[row, tables.TAB_V + tables.N_CDF - 1]:  # guard: gaussian-pdf-tail
             return zero

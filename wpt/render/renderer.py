@@ -14,7 +14,10 @@ Progressive use (convergence studies)::
 
 from __future__ import annotations
 
+import concurrent.futures
+import contextlib
 import os
+import signal
 import sys
 import threading
 import time
@@ -63,14 +66,30 @@ def pass_count(s_begin: int, s_end: int) -> int:
     return (s_end - 1) // PASS_SPP - s_begin // PASS_SPP + 1
 
 
-def _wait_interruptibly(future, poll_seconds: float = 0.1) -> None:
-    """Wait for ``future`` in short steps, so that Ctrl-C reaches the waiting main thread."""
-    while True:
-        try:
-            future.result(timeout=poll_seconds)
-            return
-        except TimeoutError:
-            continue
+def _all_done(futures, poll_seconds: float = 0.1) -> bool:
+    """Whether every future is done, after waiting at most ``poll_seconds``."""
+    concurrent.futures.wait(futures, timeout=poll_seconds)
+    return all(f.done() for f in futures)
+
+
+@contextlib.contextmanager
+def _sigint_as_event():
+    """An Event that Ctrl-C sets while the block runs, in place of raising KeyboardInterrupt at
+    whatever line the main thread is on: raised inside the thread pool's own locking, that
+    would leave the workers running on a renderer that is being freed. Only in the main thread
+    and only over Python's default handler; elsewhere the event never fires."""
+    event = threading.Event()
+    main = threading.current_thread() is threading.main_thread()
+    if not main or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        yield event
+        return
+    signal.signal(signal.SIGINT, lambda signum, frame: event.set())
+    try:
+        yield event
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    if event.is_set():
+        raise KeyboardInterrupt
 
 
 @dataclass
@@ -265,8 +284,9 @@ class Renderer:
         between passes: a thread takes the next job and runs it once that chunk's previous pass
         is done (nearly always already; that keeps each pixel's sum in pass order, so the image
         does not depend on the thread count), so threads idle only at the end of the call, not
-        at the end of every pass. A failed launch, or Ctrl-C in the waiting main thread, stops
-        the others after their current chunk, and is raised."""
+        at the end of every pass. A failed launch, or Ctrl-C, stops the others after their
+        current chunk, and is raised once every worker has returned (so no launch outlives
+        the arrays it writes)."""
         lock = threading.Lock()
         cond = threading.Condition()
         done = [0] * n_chunks  # passes finished per chunk
@@ -287,7 +307,7 @@ class Renderer:
                 i, job = item
                 c, p = i % n_chunks, i // n_chunks
                 with cond:
-                    cond.wait_for(lambda: done[c] == p or bool(failed))
+                    cond.wait_for(lambda: done[c] == p or bool(failed))  # noqa: B023 - waited on at once
                 if failed:
                     return
                 try:
@@ -300,14 +320,12 @@ class Renderer:
                     cond.notify_all()
 
         workers = min(self.threads, n_chunks)  # more would only wait for a chunk
-        with ThreadPoolExecutor(workers) as pool:
+        with _sigint_as_event() as interrupted, ThreadPoolExecutor(workers) as pool:
             futures = [pool.submit(worker) for _ in range(workers)]
-            try:
-                for f in futures:
-                    _wait_interruptibly(f)
-            except KeyboardInterrupt as exc:
-                stop(exc)  # the workers return after their current chunk; the pool's exit joins them
-                raise
+            while not _all_done(futures):
+                if interrupted.is_set():
+                    stop(KeyboardInterrupt())  # the workers return after their current chunk
+                    break
         if failed:
             raise failed[0]
 

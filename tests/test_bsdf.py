@@ -421,3 +421,15 @@ def test_a_toy_kind_added_through_the_registry_renders(monkeypatch):
     inner = img[10:22, 10:22].reshape(-1, 3).mean(axis=0)
     assert np.allclose(inner, (0.3, 0.5, 0.7), atol=0.02), inner
     assert np.allclose(img[0, 0], 1.0)  # the sky
+
+
+@pytest.mark.parametrize("ndf_name", ["ggx", "phong"])
+def test_coat_albedo_is_converged_at_grazing_views(ndf_name):
+    """The coat's E_s table against the same quadrature with panels 4x finer: within 2e-8 on
+    every mu, the grazing mu_0 = 1e-4 included (the rule before the redesign was 2.2e-6 off
+    there for GGX at alpha 0.25)."""
+    plastic = wpt.core.bsdf.plastic
+    sampler = "vndf" if ndf_name == "ggx" else "dcos"
+    es = plastic._coat_albedo(ndf_name, 0.25, "height-correlated", sampler, 1.5)
+    fine = plastic._coat_albedo(ndf_name, 0.25, "height-correlated", sampler, 1.5, refine=4.0)
+    assert np.max(np.abs(es - fine)) < 2e-8

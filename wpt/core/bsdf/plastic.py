@@ -156,17 +156,19 @@ def _coat_eval_kernel():
     return coat_eval
 
 
-def _coat_albedo(ndf_name: str, alpha: float, masking: str, sampler: str, coat_ior: float) -> np.ndarray:
+def _coat_albedo(ndf_name: str, alpha: float, masking: str, sampler: str, coat_ior: float,
+                 refine: float = 1.0) -> np.ndarray:
     """E_s(mu_j) of a plastic coat on the table's mu grid: float64 quadrature of the coat's own
     eval over microfacet normals, wi = reflect(wo, wm), E = int f cos_i 4 |wo.wm| dwm over the
     normals that reflect above the horizon (:func:`wpt.core.quadrature.reflect_h_grid`, whose
-    region boundary is exact)."""
+    region boundary is exact; ``refine`` > 1 for convergence checks). Converged to about 1e-8,
+    also at the grazing mu_0 (tests/test_bsdf.py)."""
     mu = tables.es_grid()
     mu[0] = 1e-4  # guard: coat-albedo-mu0
     wos, wis, ws, sizes = [], [], [], []
     for m in mu:
         wo = np.array([np.sqrt(1 - m * m), 0.0, m])
-        wm, w = reflect_h_grid(float(np.arccos(m)), alpha)
+        wm, w = reflect_h_grid(float(np.arccos(m)), alpha, refine=refine)
         do = wm @ wo
         wos.append(np.broadcast_to(wo, wm.shape))
         wis.append(2 * do[:, None] * wm - wo)

@@ -38,7 +38,7 @@ from wpt.errors import WptError
 #: ``add_parser(subparsers, formatter_class)`` (its sub-parser with a one-line help) and
 #: ``run(args) -> int``. They must be cheap to import (no Warp at import time): ``wpt --help``
 #: imports all of them.
-COMMANDS: tuple[str, ...] = ("render", "compare", "curves", "heightfield", "converge", "stability")
+COMMANDS: tuple[str, ...] = ("render", "compare", "curves", "albedo", "heightfield", "converge", "stability")
 
 
 def _command_modules():

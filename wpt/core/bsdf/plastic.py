@@ -16,15 +16,13 @@ to [0.1, 0.9]) and cosine sampling otherwise; the pdf is the mixture's.
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import numpy as np
 import warp as wp
 
 from wpt import _warp
-from wpt.core import ndf, tables
-from wpt.core.bsdf import microfacet
+from wpt.core import albedo, tables
 from wpt.core.bsdf.material import (
     FRESNEL_DIELECTRIC,
     P_ALPHA,
@@ -34,12 +32,9 @@ from wpt.core.bsdf.material import (
     KindFunctions,
     MaterialIds,
     MaterialKind,
-    ids_record,
     param3,
-    params_record,
 )
 from wpt.core.ndf._common import table_pos
-from wpt.core.quadrature import reflect_h_grid
 from wpt.core.shading import DELTA_ALPHA, ONE_MINUS_EPS, PI, cosine_hemisphere_pdf, sample_cosine_hemisphere
 from wpt.io import cache
 
@@ -137,56 +132,14 @@ def make(lobe) -> KindFunctions:
 # Host side: the coat-albedo columns of the table row
 
 
-@functools.cache
-def _coat_eval_kernel():
-    """A float64 kernel that evaluates the coat lobe alone (for :func:`coat_albedo`), over every
-    registered NDF."""
-    lobe = microfacet.make_lobe(list(ndf.REGISTRY.values()))
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def coat_eval(wo: wp.array(dtype=wp.vec3d), wi: wp.array(dtype=wp.vec3d), ids: wp.array(dtype=MaterialIds),
-                  par: wp.array2d(dtype=wp.float64), tab: wp.array2d(dtype=wp.float64), out: wp.array(dtype=wp.vec3d)):
-        i = wp.tid()
-        if i == -1 - _warp.SOURCE_TAG:  # never true: folds the sources into the module hash (wpt._warp.config_tag)
-            return
-        lo = lobe.lambda_o(wo[i], ids, par, 0, tab)
-        f, _p = lobe.eval_pdf(FRESNEL_DIELECTRIC, wo[i], wi[i], lo, ids, par, 0, tab)
-        out[i] = f
-
-    return coat_eval
-
-
 def _coat_albedo(ndf_name: str, alpha: float, masking: str, sampler: str, coat_ior: float,
                  refine: float = 1.0) -> np.ndarray:
-    """E_s(mu_j) of a plastic coat on the table's mu grid: float64 quadrature of the coat's own
-    eval over microfacet normals, wi = reflect(wo, wm), E = int f cos_i 4 |wo.wm| dwm over the
-    normals that reflect above the horizon (:func:`wpt.core.quadrature.reflect_h_grid`, whose
-    region boundary is exact; ``refine`` > 1 for convergence checks). Converged to about 1e-8,
-    also at the grazing mu_0 (tests/test_bsdf.py)."""
-    mu = tables.es_grid()
-    mu[0] = 1e-4  # guard: coat-albedo-mu0
-    wos, wis, ws, sizes = [], [], [], []
-    for m in mu:
-        wo = np.array([np.sqrt(1 - m * m), 0.0, m])
-        wm, w = reflect_h_grid(float(np.arccos(m)), alpha, refine=refine)
-        do = wm @ wo
-        wos.append(np.broadcast_to(wo, wm.shape))
-        wis.append(2 * do[:, None] * wm - wo)
-        ws.append(w * 4 * do)
-        sizes.append(len(w))
-    ids = ids_record("plastic", ndf.NDFS.index(ndf_name), sampler, masking, "conductor")
-    par = params_record(alpha, (0, 0, 0), (0, 0, 0), (0, 0, 0), coat_ior)
-    row = ndf.table_row(ndf_name, float(alpha))  # the coat needs its NDF's tables (phong, gaussian)
-    wo, wi = np.concatenate(wos), np.concatenate(wis)
-    _warp.init()
-    out = wp.zeros(len(wo), dtype=wp.vec3d, device="cpu")
-    wp.launch(_coat_eval_kernel(), dim=len(wo), device="cpu",
-              inputs=[wp.array(wo, dtype=wp.vec3d, device="cpu"), wp.array(wi, dtype=wp.vec3d, device="cpu"),
-                      wp.array(ids, dtype=MaterialIds, device="cpu"), wp.array(par[None, :], dtype=wp.float64, device="cpu"),
-                      wp.array(row[None, :], dtype=wp.float64, device="cpu"), out])
-    f = out.numpy()[:, 0] * np.concatenate(ws)
-    albedo = np.add.reduceat(f, np.concatenate([[0], np.cumsum(sizes)[:-1]]))
-    return np.clip(albedo, 0.0, 1.0)  # guard: coat-albedo-clip
+    """E_s(mu_j) of a plastic coat on the table's mu grid: the lobe's directional albedo with the
+    dielectric Fresnel of the coat (:func:`wpt.core.albedo.lobe_albedo`; ``refine`` > 1 for
+    convergence checks). Converged to about 1e-8, also at the grazing mu_0 (tests/test_bsdf.py).
+    ``sampler`` does not change the eval; it is part of the cache key only."""
+    es = albedo.lobe_albedo(ndf_name, alpha, masking, albedo.MU, FRESNEL_DIELECTRIC, coat_ior, refine)
+    return np.clip(es, 0.0, 1.0)  # guard: coat-albedo-clip
 
 
 def coat_albedo(ndf_name: str, alpha: float, masking: str, sampler: str, coat_ior: float) -> np.ndarray:
@@ -210,13 +163,11 @@ def smooth_coat_albedo(coat_ior: float) -> np.ndarray:
 
 
 def es_columns(row: np.ndarray, es: np.ndarray) -> np.ndarray:
-    """A copy of ``row`` with the coat-albedo columns: the E_s table and E_avg = 2 int E(mu) mu dmu,
-    exact for the piecewise-linear interpolant the kernel uses."""
+    """A copy of ``row`` with the coat-albedo columns: the E_s table and E_avg = 2 int E(mu) mu dmu
+    (:func:`wpt.core.albedo.average`, exact for the piecewise-linear interpolant the kernel uses)."""
     row = row.copy()
     row[tables.TAB_ES : tables.TAB_ES + tables.N_ES] = es
-    mu = tables.es_grid()
-    m0, m1, e0, e1 = mu[:-1], mu[1:], es[:-1], es[1:]
-    row[tables.TAB_EAVG] = 2 * np.sum((m1 - m0) * (e0 * (2 * m0 + m1) + e1 * (m0 + 2 * m1)) / 6)
+    row[tables.TAB_EAVG] = albedo.average(tables.es_grid(), es)
     return row
 
 

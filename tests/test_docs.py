@@ -223,3 +223,9 @@ def test_reliability_names_only_tests_that_exist():
         named |= {f"{m[1]}{alt}{m[3]}" for alt in m[2].split(",")} if m else {name}
     assert len(named) > 40
     assert sorted(named - defined) == []
+
+
+def test_energy_holds_the_command_its_table_and_figure():
+    text = read("docs/energy.md")
+    assert "wpt albedo --masking height-correlated" in text and "| ggx | separable | 0.8795 |" in text
+    assert "(figures/albedo_all_hc.png)" in text and figure_is_small("albedo_all_hc")

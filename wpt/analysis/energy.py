@@ -67,10 +67,16 @@ def plot_energy(path: str | os.PathLike, e_mu: dict, e_avg: dict, ndfs: Sequence
     fig = Figure(figsize=(11.0, 4.6))
     left, right = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
     dashes = {0.25: ":", 0.5: "--", 1.0: "-"}
+    # Trowbridge-Reitz is GGX, and Phong meets GGX at alpha = 1: drawn wide and translucent
+    # under the others, so that every curve stays visible
+    wide = {"trowbridge_reitz": dict(linewidth=4.0, alpha=0.4), "phong": dict(linewidth=4.0, alpha=0.4)}
     for name in ndfs:
+        style = wide.get(name, dict(linewidth=1.6))
+        label = f"{name} (= ggx)" if name == "trowbridge_reitz" and "ggx" in ndfs else name
         for a in CURVE_ALPHAS:
-            left.plot(e_mu["mu"], e_mu[f"{name}_a{a:g}"], dashes[a], color=colours[name], label=f"{name}, α = {a:g}")
-        right.plot(e_avg["roughness"], e_avg[f"{name}_{MASKINGS[masking]}"], color=colours[name], label=name)
+            left.plot(e_mu["mu"], e_mu[f"{name}_a{a:g}"], dashes[a], color=colours[name], label=f"{label}, α = {a:g}",
+                      **style)
+        right.plot(e_avg["roughness"], e_avg[f"{name}_{MASKINGS[masking]}"], color=colours[name], label=label, **style)
     left.set(xlabel="μo = cos θo", ylabel="E(μo), F = 1", title=f"Directional albedo ({masking})", ylim=(0, 1.02))
     right.set(xlabel="roughness r (α = r²)", ylabel="E_avg", title="Average albedo: 1 − E_avg is lost", ylim=(0, 1.02))
     left.legend(fontsize=6, ncol=2)

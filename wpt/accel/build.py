@@ -440,7 +440,8 @@ def convexity_cached(v: np.ndarray, f: np.ndarray) -> int:
     """:func:`convexity`, memoized in wpt's disk cache by the bytes of (v, f)."""
     v = np.ascontiguousarray(v, np.float64)
     f = np.ascontiguousarray(f, np.int64)
-    z = _cache.load_or_build("convex", _cache.key("convex", 2, v, f), lambda: {"k": np.array([convexity(v, f)])})
+    z = _cache.load_or_build("convex", _cache.key("convex", 2, v, f), lambda: {"k": np.array([convexity(v, f)])},
+                            keys=("k",))
     return int(z["k"][0])
 
 
@@ -675,7 +676,8 @@ def build_wide_cached(v: np.ndarray, f: np.ndarray) -> Wide:
         b = build_wide(v, f)
         return {"lo": b.lo, "hi": b.hi, "child": b.child, "tri_order": b.tri_order}
 
-    z = _cache.load_or_build("bvh", _cache.key("wide", BUILDER_VERSION, LEAF_SIZE, WIDTH, v, f), make)
+    z = _cache.load_or_build("bvh", _cache.key("wide", BUILDER_VERSION, LEAF_SIZE, WIDTH, v, f), make,
+                            keys=("lo", "hi", "child", "tri_order"))
     return Wide(z["lo"], z["hi"], z["child"], z["tri_order"])
 
 

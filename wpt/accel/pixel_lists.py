@@ -327,7 +327,7 @@ def pixel_lists_cached(acc, origin, fwd, right, up, tan_half_x: float, width: in
         pl = pixel_lists(acc, origin, fwd, right, up, tan_half_x, width, height)
         return {"span": pl.span, "inst": pl.cand["inst"], "slot": pl.cand["slot"], "fallback": np.asarray(pl.fallback)}
 
-    z = _cache.load_or_build("pixels", key, make)
+    z = _cache.load_or_build("pixels", key, make, keys=("span", "inst", "slot", "fallback"))
     cand = np.zeros(len(z["inst"]), CAND_DTYPE)
     cand["inst"], cand["slot"] = z["inst"], z["slot"]
     return PixelLists(z["span"], cand, int(z["fallback"]))

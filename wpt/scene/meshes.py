@@ -61,7 +61,8 @@ def _unit_icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
         m = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
         return {"v": np.asarray(m.vertices, dtype=np.float64), "f": np.asarray(m.faces, dtype=np.int32)}
 
-    arrays = _cache.load_or_build("icosphere", _cache.key("icosphere", subdivisions, version("trimesh")), build)
+    arrays = _cache.load_or_build("icosphere", _cache.key("icosphere", subdivisions, version("trimesh")), build,
+                                  keys=("v", "f"))
     v, f = arrays["v"], arrays["f"]
     v.setflags(write=False)
     f.setflags(write=False)

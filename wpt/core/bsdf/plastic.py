@@ -149,7 +149,8 @@ def coat_albedo(ndf_name: str, alpha: float, masking: str, sampler: str, coat_io
     quadrature takes about a second per roughness, which a plastic ladder would otherwise pay for
     every rung at every start."""
     k = cache.key("coat", _warp.source_digest(), wp.__version__, ndf_name, float(alpha), masking, sampler, float(coat_ior))
-    return cache.load_or_build("coat", k, lambda: {"es": _coat_albedo(ndf_name, alpha, masking, sampler, coat_ior)})["es"]
+    return cache.load_or_build("coat", k, lambda: {"es": _coat_albedo(ndf_name, alpha, masking, sampler, coat_ior)},
+                               keys=("es",))["es"]
 
 
 def smooth_coat_albedo(coat_ior: float) -> np.ndarray:

@@ -34,8 +34,8 @@ from wpt.core.ndf.beckmann import XLIM
 from wpt.core.shading import LAMBDA_MAX, ONE_MINUS_EPS
 
 ROOT = Path(__file__).resolve().parents[1]
-CORE = [ROOT / "wpt" / "core" / "shading.py", *sorted((ROOT / "wpt" / "core" / "bsdf").glob("*.py")),
-        *sorted((ROOT / "wpt" / "core" / "ndf").glob("*.py"))]
+CORE = [ROOT / "wpt" / "core" / "shading.py", ROOT / "wpt" / "core" / "albedo.py",
+        *sorted((ROOT / "wpt" / "core" / "bsdf").glob("*.py")), *sorted((ROOT / "wpt" / "core" / "ndf").glob("*.py"))]
 GUARD_RE = re.compile(r"#\s*guard:\s*([A-Za-z0-9_.-]+)")
 
 F32 = np.float32

@@ -4,7 +4,8 @@ Each method runs the renderer's own Warp functions (:mod:`wpt.core.bsdf`) in a k
 (:mod:`wpt.core.runner`); ``precision="float64"`` runs the same generic functions in double
 precision. Arguments are checked first; a bad one raises :class:`wpt.errors.WptError` naming it:
 roughness or alpha a finite number in [0, 1], eta (RGB) finite > 0, k finite >= 0, base in [0, 1],
-coat_ior finite > 0, names known; wo, wi (N, 3) finite in the chosen precision and not the zero
+coat_ior finite > 0, names known (a ``multiscatter`` mode other than ``none`` only for a conductor;
+``random-walk`` only where :func:`wpt.names.check_multiscatter` allows it); wo, wi (N, 3) finite in the chosen precision and not the zero
 vector (used as given, not normalized), u (N, 2) finite, the same N for every array
 (:func:`wpt.core.runner.check_arrays`).
 """
@@ -34,6 +35,8 @@ class Bsdf:
         self.material, self.precision = material, precision
         self.kind, self.ndf, self.alpha = material.kind, material.ndf, material.alpha
         self.masking, self.sampler, self.fresnel = material.masking, material.sampler, material.fresnel
+        self.multiscatter = material.multiscatter
+        self.seed = 0  # the first seed of the random walk's streams (each call advances it)
         ids, params, rows, _delta = core_bsdf.material_arrays([material], NDFS)
         self.ids, self.params, self.row = ids, params[0], rows[0]
 
@@ -46,10 +49,13 @@ class Bsdf:
 
     def _run(self, op, **arrays):
         a = runner.check_arrays(self.precision, **arrays)
-        return runner.run_bsdf(op, self.ids, self.params, a["wo"], a.get("wi"), a.get("u"), self.precision, self.row)
+        seed, self.seed = self.seed, self.seed + 1  # a stochastic lobe: every call draws new walks
+        return runner.run_bsdf(op, self.ids, self.params, a["wo"], a.get("wi"), a.get("u"), self.precision, self.row,
+                               seed)
 
     def eval(self, wo, wi) -> np.ndarray:
-        """f(wo, wi) |cos theta_i|, shape (N, 3) (0 for a delta lobe)."""
+        """f(wo, wi) |cos theta_i|, shape (N, 3) (0 for a delta lobe); for the random walk an
+        unbiased estimate, new at every call."""
         return self._run("eval", wo=wo, wi=wi)[0]
 
     def pdf(self, wo, wi) -> np.ndarray:
@@ -85,12 +91,14 @@ def make(
     base=(0.8, 0.8, 0.8),
     coat_ior: float = 1.5,
     precision: str = "float32",
+    multiscatter: str = "none",
 ) -> Bsdf:
     """A numpy-facing BRDF running the renderer's Warp functions.
 
     Give the perceptual ``roughness`` r in [0, 1] (alpha = r**2, Unreal/Disney) or ``alpha``
     directly. ``sampler`` defaults to the NDF's default (``vndf`` where it exists, else ``dcos``).
-    Defaults for eta/k are gold; ``base``/``coat_ior`` are used by ``plastic``.
+    Defaults for eta/k are gold; ``base``/``coat_ior`` are used by ``plastic``; ``multiscatter``
+    (:data:`wpt.names.MULTISCATTER`) by ``conductor``.
     """
     names.check("material kind", kind, names.MATERIAL_KINDS)
     names.check("NDF", ndf, names.NDFS)
@@ -99,9 +107,12 @@ def make(
     names.check("precision", precision, names.PRECISIONS)
     a = _alpha(roughness, alpha)
     sampler = names.check_sampler(ndf, sampler)
+    names.check_multiscatter(multiscatter, ndf, masking)
+    if multiscatter != "none" and kind != "conductor":
+        raise WptError(f"multiscatter {multiscatter!r} is for conductors; a {kind!r} keeps its single-scattering lobe")
     eta, k = runner.check_rgb("eta", eta, 0.0, open_lo=True), runner.check_rgb("k", k, 0.0)
     base = runner.check_rgb("base", base, 0.0, 1.0)
     coat_ior = runner.check_number("coat_ior", coat_ior, 0.0, open_lo=True)
     material = Material(kind=kind, ndf=ndf, roughness=float(np.sqrt(a)), alpha=a, sampler=sampler, masking=masking,
-                        fresnel=fresnel, eta=eta, k=k, base=base, coat_ior=coat_ior)
+                        fresnel=fresnel, eta=eta, k=k, base=base, coat_ior=coat_ior, multiscatter=multiscatter)
     return Bsdf(material, precision)

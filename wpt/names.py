@@ -53,6 +53,13 @@ MATERIAL_KINDS: dict[str, str] = {
     "diffuse": "wpt.core.bsdf.diffuse",
 }
 
+#: Multiple-scattering modes of a conductor (kernel ids in this order): ``none``, the single-scattering
+#: lobe; ``turquin`` scales it by 1 + F0 (1 - E(mu_o))/E(mu_o) (Turquin 2019); ``kulla-conty`` adds the
+#: lobe (1 - E(mu_o))(1 - E(mu_i))/(pi (1 - E_avg)) with its Fresnel term (Kulla & Conty 2017);
+#: ``random-walk`` is the stochastic multiple-scattering BRDF on the Smith microsurface (Heitz et
+#: al. 2016), the ground truth of the other two (see docs/energy.md).
+MULTISCATTER: tuple[str, ...] = ("none", "turquin", "kulla-conty", "random-walk")
+
 #: Fresnel modes of a conductor: the exact conductor Fresnel, or F = 1 (white furnace).
 FRESNEL_MODES: tuple[str, ...] = ("conductor", "one")
 
@@ -83,6 +90,26 @@ def samplers_for(ndf: str) -> tuple[str, ...]:
 def default_sampler(ndf: str) -> str:
     """``vndf`` where the NDF has a visible-normal sampler, else ``dcos``."""
     return samplers_for(ndf)[0]
+
+
+def walk_ndfs() -> tuple[str, ...]:
+    """The NDFs the random walk supports: those with a visible-normal sampler (valid for every
+    incident direction, as the walk needs)."""
+    return tuple(n for n, e in NDFS.items() if e.vndf)
+
+
+def check_multiscatter(mode: str, ndf: str, masking: str) -> str:
+    """``mode`` if it is a multiple-scattering mode and it applies to ``ndf`` with ``masking``:
+    the random walk needs a visible-normal sampler and is height-correlated by construction."""
+    check("multiscatter mode", mode, MULTISCATTER)
+    if mode == "random-walk":
+        if ndf not in walk_ndfs():
+            raise WptError(f"multiscatter 'random-walk' is not available for NDF {ndf!r} (it needs a visible-normal "
+                           f"sampler: {', '.join(walk_ndfs())})")
+        if masking != "height-correlated":
+            raise WptError(f"multiscatter 'random-walk' needs masking 'height-correlated' (the walk on uncorrelated "
+                           f"heights is height-correlated by construction), got {masking!r}")
+    return mode
 
 
 def check_sampler(ndf: str, sampler: str | None, allowed: tuple[str, ...] | None = None) -> str:

@@ -121,14 +121,20 @@ def _fresnel_kernel(cos: wp.array(dtype=wp.float64), eta: wp.vec3d, k: wp.vec3d,
     out[i] = fresnel_conductor3(cos[i], eta, k)
 
 
-def fresnel_average(eta, k, nodes: int = 64) -> np.ndarray:
-    """F_avg = 2 int_0^1 F(mu) mu dmu (RGB) of the renderer's exact conductor Fresnel of index
-    (eta, k), by ``nodes``-point Gauss-Legendre quadrature (F is smooth in mu)."""
-    x, w = gauss_legendre(nodes)
-    mu, w = 0.5 * (x + 1.0), 0.5 * w
+def conductor_fresnel(mu, eta, k) -> np.ndarray:
+    """The renderer's exact conductor Fresnel (RGB, float64) at the cosines ``mu``: (N, 3)."""
+    mu = np.asarray(mu, dtype=np.float64)
     _warp.init()
     out = wp.zeros(len(mu), dtype=wp.vec3d, device="cpu")
     wp.launch(_fresnel_kernel, dim=len(mu), device="cpu",
               inputs=[wp.array(mu, dtype=wp.float64, device="cpu"), wp.vec3d(*map(float, eta)),
                       wp.vec3d(*map(float, k)), out])
-    return 2 * np.sum(out.numpy() * (w * mu)[:, None], axis=0)
+    return out.numpy()
+
+
+def fresnel_average(eta, k, nodes: int = 64) -> np.ndarray:
+    """F_avg = 2 int_0^1 F(mu) mu dmu (RGB) of the renderer's exact conductor Fresnel of index
+    (eta, k), by ``nodes``-point Gauss-Legendre quadrature (F is smooth in mu)."""
+    x, w = gauss_legendre(nodes)
+    mu, w = 0.5 * (x + 1.0), 0.5 * w
+    return 2 * np.sum(conductor_fresnel(mu, eta, k) * (w * mu)[:, None], axis=0)

@@ -23,9 +23,9 @@ from wpt.core import tables
 from wpt.core.bsdf import MaterialIds, make_bsdf
 from wpt.core.ndf import NDFS, REGISTRY, table_row
 from wpt.errors import WptError
-from wpt.names import SAMPLERS
+from wpt.names import MULTISCATTER, SAMPLERS
 
-_FNS = make_bsdf([REGISTRY[n] for n in NDFS])
+_FNS = make_bsdf([REGISTRY[n] for n in NDFS], multiscatter=tuple(m for m in MULTISCATTER if m != "random-walk"))
 _ndf_d, _ndf_lambda, _ndf_sample, _ndf_pdf = _FNS.lobe.d, _FNS.lobe.smith_lambda, _FNS.lobe.sample_wm, _FNS.lobe.pdf_wm
 
 wp.set_module_options({"enable_backward": False})
@@ -80,19 +80,22 @@ def bsdf_kernel(
     out_s: wp.array(dtype=Any),
     out_w: wp.array(dtype=Any),
     out_flag: wp.array(dtype=int),
+    seed: int,
 ):
     i = wp.tid()
     if op == -1 - _warp.SOURCE_TAG:  # see ndf_kernel
         return
     lo = _FNS.lambda_o(a[i], ids, par, 0, tab)
+    rng = wp.rand_init(seed, i)  # row i's own stream, for a stochastic lobe (the random walk)
+    s = wp.randi(rng)
     if op == 0:
-        f, _p = _FNS.eval_pdf(a[i], b[i], lo, ids, par, 0, tab)
+        f, _p = _FNS.eval_pdf(a[i], b[i], lo, ids, par, 0, tab, s)
         out_v[i] = f
     elif op == 1:
-        _f, p = _FNS.eval_pdf(a[i], b[i], lo, ids, par, 0, tab)
+        _f, p = _FNS.eval_pdf(a[i], b[i], lo, ids, par, 0, tab, s)
         out_s[i] = p
     else:
-        wi, w, pdf, delta = _FNS.sample(a[i], u[i][0], u[i][1], lo, ids, par, 0, tab)
+        wi, w, pdf, delta = _FNS.sample(a[i], u[i][0], u[i][1], lo, ids, par, 0, tab, s)
         out_v[i] = wi
         out_w[i] = w
         out_s[i] = pdf
@@ -219,8 +222,9 @@ def run_ndf(op, ndf, alpha, a, b, u, sampler, precision):
     return out_v.numpy() if op == "sample" else out_s.numpy()
 
 
-def run_bsdf(op, ids, params, a, b, u, precision, row=None):
-    """Run one BSDF function on arrays; returns (vec (N,3), scalar (N,), weight (N,3), delta flag (N,))."""
+def run_bsdf(op, ids, params, a, b, u, precision, row=None, seed=0):
+    """Run one BSDF function on arrays; returns (vec (N,3), scalar (N,), weight (N,3), delta flag (N,)).
+    ``seed`` seeds the rows' random streams (read only by a stochastic lobe, the random walk)."""
     _warp.init()
     f, v3, v2, npf = _TYPES[precision]
     n = _count(a, b, u)
@@ -234,7 +238,7 @@ def run_bsdf(op, ids, params, a, b, u, precision, row=None):
             dim=n,
             inputs=[BSDF_OPS[op], _vecs(a, n, npf, v3), _vecs(b, n, npf, v3), _vecs(u, n, npf, v2, 2),
                     wp.array(ids, dtype=MaterialIds, device="cpu"), wp.array(np.asarray(params)[None, :], dtype=f, device="cpu"),
-                    wp.array(np.asarray(row)[None, :], dtype=f, device="cpu"), *outs],
+                    wp.array(np.asarray(row)[None, :], dtype=f, device="cpu"), *outs, int(seed)],
             device="cpu",
         )
     return tuple(o.numpy() for o in outs)

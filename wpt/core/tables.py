@@ -19,6 +19,12 @@ columns         used by     content
 ``TAB_EAVG``    plastic     2 int E_s(mu) mu dmu
 ``TAB_BV``      beckmann    the visible-slope inversion's initial guess: x(s_i, L_j) on
                             N_BV_S x N_BV_L nodes, row-major in s (wpt.core.ndf.beckmann)
+``TAB_MS_MU``   conductor   multiple scattering: the mu nodes of the lobe's own albedo table,
+                            adapted to its alpha (wpt.core.bsdf.multiscatter)
+``TAB_MS_E``    conductor   E(mu) with F = 1 on those nodes
+``TAB_MS_EAVG`` conductor   2 int E(mu) mu dmu
+``TAB_MS_F0``   conductor   RGB Fresnel at normal incidence (Turquin's scale)
+``TAB_MS_FMS``  conductor   RGB F_avg^2 E_avg / (1 - F_avg (1 - E_avg)) (Kulla-Conty's Fresnel term)
 ==============  ==========  ===============================================================
 
 Accuracy (checked by the test suite through the Warp functions): K(m) and the CDF cells come
@@ -43,6 +49,7 @@ N_CDF = 1025
 N_ES = 65
 N_BV_S = 32
 N_BV_L = 64
+N_MS = 129
 
 TAB_K = 0
 TAB_THMAX = 1
@@ -52,7 +59,12 @@ TAB_V = TAB_CDF + N_CDF
 TAB_ES = TAB_V + N_CDF
 TAB_EAVG = TAB_ES + N_ES
 TAB_BV = TAB_EAVG + 1
-TAB_WIDTH = TAB_BV + N_BV_S * N_BV_L
+TAB_MS_MU = TAB_BV + N_BV_S * N_BV_L
+TAB_MS_E = TAB_MS_MU + N_MS
+TAB_MS_EAVG = TAB_MS_E + N_MS
+TAB_MS_F0 = TAB_MS_EAVG + 1
+TAB_MS_FMS = TAB_MS_F0 + 3
+TAB_WIDTH = TAB_MS_FMS + 3
 
 def es_grid() -> np.ndarray:
     """The mu nodes of the plastic coat-albedo table: (j/(N_ES - 1))^2, dense near grazing, where

@@ -15,7 +15,9 @@ Integrator (unidirectional path tracing, like Mitsuba 3's ``path``):
   (1 when only one is present); area lights are sampled uniformly in area over all emitting
   triangles, the constant environment cosine-weighted about the shading normal;
 - NEE and BSDF sampling are combined by multiple importance sampling (power heuristic);
-  delta lobes skip NEE and count emission fully;
+  delta lobes skip NEE and count emission fully; a lobe whose eval is a stochastic estimate (the
+  random walk) weighs both strategies with one deterministic approximate pdf, which keeps the
+  weights summing to 1 and so the estimate unbiased;
 - Russian roulette only after ``rr_depth`` bounces, q = min(max(throughput), 0.95);
 - surfaces are shaded two-sided (a back-face hit flips the normals); area lights emit on the
   side their winding faces, and do not reflect;
@@ -27,7 +29,9 @@ The estimator is unbiased; a sample whose value is not finite is dropped and cou
 
 Sample ``s`` of pixel ``p`` draws from its own stream (:func:`sample_stream`: ``seed`` and the key
 ``p * spp_stride + s``) in a fixed order (camera jitter; per vertex: the light sample's three
-numbers where NEE runs, the BSDF sample's two, the roulette's one), so an image does not depend on
+numbers where NEE runs, the BSDF sample's two, the roulette's one; with a random-walk conductor
+in the scene also one seed for the NEE eval and one for the BSDF sample, each the start of the
+walk's own stream), so an image does not depend on
 threads or launch chunks.
 """
 
@@ -374,7 +378,8 @@ def _light_sampling(has_area: bool, has_env: bool, both: bool, p_env: float):
     return sample_light
 
 
-def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool = True, packets: bool = True):
+def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool = True, packets: bool = True,
+                     multiscatter=()):
     """Build the path-tracing kernel for one scene configuration (see the module docstring).
 
     ``kinds`` are material kind names. ``own_accel`` casts rays with wpt's two-level BVH
@@ -383,11 +388,13 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
     pixel's pass are traced as one packet (:func:`wpt.accel.traverse.closest_hit_packet`), against
     the pixel's list; the hits are the single rays' either way.
     """
-    bsdf = make_bsdf(ndfs, kinds)
+    bsdf = make_bsdf(ndfs, kinds, multiscatter)
+    stochastic = bsdf.stochastic  # a lobe reads a seed: draw one per eval and sample (else none is drawn)
     both = bool(has_area and has_env)
     packets = bool(packets and own_accel)
     p_env = 0.5 if both else (1.0 if has_env else 0.0)  # the probability that NEE picks the environment
-    tag = _warp.config_tag("path", [n.name for n in ndfs], tuple(kinds), has_area, has_env, own_accel, packets)
+    tag = _warp.config_tag("path", [n.name for n in ndfs], tuple(kinds), has_area, has_env, own_accel, packets,
+                           tuple(multiscatter))
     trace, occluded, skip_for, material_of, camera_hits = _ray_casting(own_accel, packets)
     env_emission, light_emission = _emission(has_area, has_env, p_env)
     sample_light = _light_sampling(has_area, has_env, both, p_env)
@@ -395,7 +402,7 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
     @wp.func(inline=True)
     def next_event(acc: Accel, surf: Surfaces, mats: Materials, lights: Lights, m: int, inst: int, p: wp.vec3,
                    ng: wp.vec3, nf: wp.vec3, ns: wp.vec3, t: wp.vec3, b: wp.vec3, wo: wp.vec3, lam_o: float,
-                   eps: float, beta: wp.vec3, ul: float, u1: float, u2: float, skip: int):
+                   eps: float, beta: wp.vec3, ul: float, u1: float, u2: float, skip: int, seed: int):
         """(radiance, shadow rays): a light sample's contribution through ``beta``, MIS-weighted
         against the BSDF's own sampling, if its shadow ray is unoccluded."""
         ok, wl, wd, lpdf, reach, le = sample_light(lights, p, t, b, ns, wo, ul, u1, u2)
@@ -404,7 +411,7 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
         o = p + ng * wp.where(wp.dot(wd, ng) > 0.0, eps, -eps)
         if occluded(acc, surf, o, wd, reach, skip_for(acc, inst, nf, wd)):
             return wp.vec3(0.0), wp.int64(1)
-        f, bp = bsdf.eval_pdf(wo, wl, lam_o, mats.ids, mats.par, m, mats.tab)
+        f, bp = bsdf.eval_pdf(wo, wl, lam_o, mats.ids, mats.par, m, mats.tab, seed)
         return wp.cw_mul(beta, wp.cw_mul(f, le)) * (mis_power(lpdf, bp) / lpdf), wp.int64(1)
 
     @wp.func(inline=True)
@@ -453,14 +460,20 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
                 ul = wp.randf(rng)
                 u1 = wp.randf(rng)
                 u2 = wp.randf(rng)
+                seed_nee = int(0)
+                if wp.static(stochastic):
+                    seed_nee = wp.randi(rng)
                 l_nee, r_nee = next_event(acc, surf, mats, lights, m, qinst, p, ng, nf, ns, t, b, wo, lam_o, eps, beta,
-                                          ul, u1, u2, skip)
+                                          ul, u1, u2, skip, seed_nee)
                 radiance += l_nee
                 n_rays += r_nee
             # BSDF sampling: the next ray
             u0 = wp.randf(rng)
             u1b = wp.randf(rng)
-            wi, weight, pdf, delta = bsdf.sample(wo, u0, u1b, lam_o, mats.ids, mats.par, m, mats.tab)
+            seed_bsdf = int(0)
+            if wp.static(stochastic):
+                seed_bsdf = wp.randi(rng)
+            wi, weight, pdf, delta = bsdf.sample(wo, u0, u1b, lam_o, mats.ids, mats.par, m, mats.tab, seed_bsdf)
             if pdf <= 0.0 and delta == 0:
                 break
             beta = wp.cw_mul(beta, weight)

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from wpt import _warp, limits
+from wpt import _warp, limits, names
 from wpt.accel.build import build_cached
 from wpt.accel.pixel_lists import CAND_DTYPE, pixel_lists_cached
 from wpt.accel.traverse import Accel, Cand
@@ -119,12 +119,15 @@ def check_device(device: str) -> str:
 
 
 def scene_config(scene: SceneSpec):
-    """(ndf names, kind names, has_area, has_env): what the scene's kernel must contain."""
+    """(ndf names, kind names, has_area, has_env, multiscatter modes): what the scene's kernel must
+    contain."""
     ndfs = tuple(n for n in NDFS if any(m.ndf == n and bsdf.kind(m.kind).uses_ndf for m in scene.materials))
     kinds = tuple(sorted({m.kind for m in scene.materials}, key=bsdf.kind_id))
     has_area = len(scene.area_lights) > 0
     has_env = any(c > 0 for c in scene.env_radiance)
-    return ndfs, kinds, has_area, has_env
+    multiscatter = tuple(n for n in names.MULTISCATTER if n != "none" and any(
+        m.multiscatter == n and m.kind == "conductor" for m in scene.materials))
+    return ndfs, kinds, has_area, has_env, multiscatter
 
 
 #: trace the camera rays of a pixel's pass as one packet (wpt's BVH; see wpt.render.kernel)
@@ -139,9 +142,9 @@ def get_kernel(config, own_accel: bool = True):
     key = (config, own_accel, CAMERA_PACKETS)
     with _kernel_lock:
         if key not in _kernel_cache:
-            ndfs, kinds, has_area, has_env = config
+            ndfs, kinds, has_area, has_env, multiscatter = config
             _kernel_cache[key] = make_path_kernel([bundle(n) for n in ndfs], kinds, has_area, has_env, own_accel,
-                                                  CAMERA_PACKETS)
+                                                  CAMERA_PACKETS, multiscatter)
         return _kernel_cache[key]
 
 

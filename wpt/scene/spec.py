@@ -39,7 +39,9 @@ class Material:
     ``alpha`` the microfacet alpha actually used (alpha = r**2 unless given directly).
     ``fresnel`` is ``conductor`` (exact conductor Fresnel with ``eta``/``k``) or ``one`` (F = 1,
     for white-furnace scenes). ``base`` is the plastic base colour or the diffuse albedo;
-    ``coat_ior`` the plastic coat's index of refraction (1.5 gives F0 = 0.04).
+    ``coat_ior`` the plastic coat's index of refraction (1.5 gives F0 = 0.04). ``multiscatter``
+    is a conductor's multiple-scattering mode (:data:`wpt.names.MULTISCATTER`; the plastic's coat
+    keeps its single-scattering lobe).
     """
 
     kind: str = "conductor"
@@ -54,6 +56,7 @@ class Material:
     base: Vec3 = (0.8, 0.8, 0.8)
     coat_ior: float = 1.5
     name: str = ""
+    multiscatter: str = "none"
 
 
 @dataclass(frozen=True)

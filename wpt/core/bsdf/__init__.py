@@ -42,25 +42,31 @@ def kind_id(name: str) -> int:
 
 class BsdfFunctions(NamedTuple):
     """What :func:`make_bsdf` generates: ``lambda_o(wo, ids, par, m, tab)``,
-    ``eval_pdf(wo, wi, lo, ids, par, m, tab)`` and ``sample(wo, u0, u1, lo, ids, par, m, tab)``
-    dispatched by kind (``lo`` = ``lambda_o`` at the same wo), and ``lobe``, the microfacet lobe
-    with its NDF dispatchers."""
+    ``eval_pdf(wo, wi, lo, ids, par, m, tab, seed)`` and ``sample(wo, u0, u1, lo, ids, par, m, tab,
+    seed)`` dispatched by kind (``lo`` = ``lambda_o`` at the same wo; ``seed`` starts the random
+    stream of a stochastic lobe, see :mod:`wpt.core.bsdf.material`), ``lobe``, the microfacet lobe
+    with its NDF dispatchers, and ``stochastic``: whether a compiled-in lobe reads ``seed`` (the
+    caller need not draw one otherwise)."""
 
     lambda_o: Any
     eval_pdf: Any
     sample: Any
     lobe: microfacet.Lobe
+    stochastic: bool = False
 
 
-def make_bsdf(ndfs, kinds=tuple(names.MATERIAL_KINDS)) -> BsdfFunctions:
-    """The Warp functions of the given kinds (names) on the given :class:`wpt.core.ndf.Ndf` bundles;
-    a material's ``ndf`` id indexes ``ndfs``. Kinds and NDFs not given are not compiled in."""
+def make_bsdf(ndfs, kinds=tuple(names.MATERIAL_KINDS), multiscatter=("none",)) -> BsdfFunctions:
+    """The Warp functions of the given kinds (names) on the given :class:`wpt.core.ndf.Ndf` bundles,
+    with the conductor's multiple-scattering modes ``multiscatter`` (names); a material's ``ndf``
+    id indexes ``ndfs``. Kinds, NDFs and modes not given are not compiled in."""
     kinds = sorted(set(kinds), key=kind_id)
+    multiscatter = tuple(m for m in names.MULTISCATTER if m in set(multiscatter) | {"none"})
     ids = [kind_id(k) for k in kinds]
     lobe = microfacet.make_lobe(ndfs)
-    fns = [kind(k).make(lobe) for k in kinds]
+    fns = [kind(k).make(lobe, multiscatter) for k in kinds]
     n_kinds = len(kinds)
-    tag = _warp.config_tag("bsdf", [n.name for n in ndfs], *(_warp.module_source(kind(k).make) for k in kinds))
+    tag = _warp.config_tag("bsdf", [n.name for n in ndfs], multiscatter,
+                           *(_warp.module_source(kind(k).make) for k in kinds))
 
     @wp.func
     def lambda_o(wo: Any, ids_: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any), m: int,
@@ -76,7 +82,7 @@ def make_bsdf(ndfs, kinds=tuple(names.MATERIAL_KINDS)) -> BsdfFunctions:
 
     @wp.func
     def eval_pdf(wo: Any, wi: Any, lo: Any, ids_: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any), m: int,
-                 tab: wp.array2d(dtype=Any)):
+                 tab: wp.array2d(dtype=Any), seed: int):
         """(f(wo, wi) |cos theta_i|, density of ``sample`` at wi per unit solid angle), the
         non-delta parts, in one pass (the half vector and D found once)."""
         zero = type(wo[0])(0.0)
@@ -87,12 +93,12 @@ def make_bsdf(ndfs, kinds=tuple(names.MATERIAL_KINDS)) -> BsdfFunctions:
         k = ids_[m].kind
         for j in range(wp.static(n_kinds)):
             if k == wp.static(ids[j]):
-                f, pdf = wp.static(fns[j].eval_pdf)(wo, wi, lo, ids_, par, m, tab)
+                f, pdf = wp.static(fns[j].eval_pdf)(wo, wi, lo, ids_, par, m, tab, seed)
         return f, pdf
 
     @wp.func
     def sample(wo: Any, u0: Any, u1: Any, lo: Any, ids_: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any),
-               m: int, tab: wp.array2d(dtype=Any)):
+               m: int, tab: wp.array2d(dtype=Any), seed: int):
         """Sample wi: (wi, weight = f |cos_i| / pdf, pdf, is_delta); a failed sample has wi = 0,
         weight 0, pdf 0; a delta sample has pdf 0, is_delta 1 and weight F."""
         zero = type(wo[0])(0.0)
@@ -105,10 +111,10 @@ def make_bsdf(ndfs, kinds=tuple(names.MATERIAL_KINDS)) -> BsdfFunctions:
         k = ids_[m].kind
         for j in range(wp.static(n_kinds)):
             if k == wp.static(ids[j]):
-                wi, weight, pdf, delta = wp.static(fns[j].sample)(wo, u0, u1, lo, ids_, par, m, tab)
+                wi, weight, pdf, delta = wp.static(fns[j].sample)(wo, u0, u1, lo, ids_, par, m, tab, seed)
         return wi, weight, pdf, delta
 
-    return BsdfFunctions(lambda_o, eval_pdf, sample, lobe)
+    return BsdfFunctions(lambda_o, eval_pdf, sample, lobe, "random-walk" in multiscatter and "conductor" in kinds)
 
 
 def material_arrays(materials, ndf_names) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -130,7 +136,8 @@ def material_records(material, ndf_names) -> tuple[np.ndarray, np.ndarray]:
     NDFs ``ndf_names``."""
     m = material
     idx = ndf_names.index(m.ndf) if m.ndf in ndf_names else 0
-    return ids_record(m.kind, idx, m.sampler, m.masking, m.fresnel), params_record(m.alpha, m.eta, m.k, m.base, m.coat_ior)
+    return (ids_record(m.kind, idx, m.sampler, m.masking, m.fresnel, m.multiscatter),
+            params_record(m.alpha, m.eta, m.k, m.base, m.coat_ior))
 
 
 def material_row(material) -> np.ndarray:

@@ -4,6 +4,11 @@ exact unpolarized conductor Fresnel of an RGB complex index (eta, k), or F = 1
 
 alpha < 1e-3 is an explicit delta mirror (pbrt-v4's EffectivelySmooth): eval and pdf are 0 and
 sample returns the mirror direction with weight F and the delta flag.
+
+``multiscatter`` (:data:`wpt.names.MULTISCATTER`) adds the light the single-scattering lobe loses:
+``turquin`` and ``kulla-conty`` from the lobe's albedo table (:mod:`wpt.core.bsdf.multiscatter`),
+``random-walk`` by the stochastic walk on the microsurface (:mod:`wpt.core.bsdf.random_walk`).
+:func:`make` compiles only the modes a kernel's materials use (``none`` alone is today's code).
 """
 
 from __future__ import annotations
@@ -12,31 +17,99 @@ from typing import Any
 
 import warp as wp
 
-from wpt.core.bsdf.material import P_ALPHA, KindFunctions, MaterialIds, MaterialKind
-from wpt.core.shading import DELTA_ALPHA
+from wpt.core.bsdf import multiscatter as ms
+from wpt.core.bsdf.material import (
+    MS_KULLA_CONTY,
+    MS_RANDOM_WALK,
+    MS_TURQUIN,
+    P_ALPHA,
+    SAMPLER_COSINE,
+    SAMPLER_UNIFORM,
+    KindFunctions,
+    MaterialIds,
+    MaterialKind,
+)
+from wpt.core.shading import DELTA_ALPHA, ONE_MINUS_EPS, cosine_hemisphere_pdf, sample_cosine_hemisphere
 
 
-def make(lobe) -> KindFunctions:
-    """The conductor's Warp functions on the kernel's microfacet lobe."""
+def make(lobe, multiscatter=("none",)) -> KindFunctions:
+    """The conductor's Warp functions on the kernel's microfacet lobe, with the multiple-scattering
+    modes ``multiscatter`` (names) compiled in."""
+    turquin = "turquin" in multiscatter
+    kulla_conty = "kulla-conty" in multiscatter
+    walk = None
+    if "random-walk" in multiscatter:
+        from wpt.core.bsdf import random_walk
+
+        walk = random_walk.make_walk(lobe, lobe.ndfs)
+    max_order = 0 if walk is None else random_walk.MAX_ORDER
 
     @wp.func
     def eval_pdf(wo: Any, wi: Any, lo: Any, ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any), m: int,
-                 tab: wp.array2d(dtype=Any)):
-        return lobe.eval_pdf(ids[m].fresnel, wo, wi, lo, ids, par, m, tab)
+                 tab: wp.array2d(dtype=Any), seed: int):
+        f, pdf = lobe.eval_pdf(ids[m].fresnel, wo, wi, lo, ids, par, m, tab)
+        if wp.static(turquin):
+            if ids[m].multiscatter == MS_TURQUIN and par[m, P_ALPHA] >= type(lo)(DELTA_ALPHA):
+                f = wp.cw_mul(f, ms.turquin_scale(wo, tab, m))
+        if wp.static(kulla_conty):
+            if ids[m].multiscatter == MS_KULLA_CONTY and par[m, P_ALPHA] >= type(lo)(DELTA_ALPHA):
+                f = f + ms.kc_eval(wo, wi, tab, m)
+                sampler = ids[m].sampler
+                if sampler != SAMPLER_COSINE and sampler != SAMPLER_UNIFORM:
+                    p = ms.kc_probability(wo, tab, m)
+                    pdf = (type(p)(1.0) - p) * pdf + p * cosine_hemisphere_pdf(wi)
+        if wp.static(walk is not None):
+            if ids[m].multiscatter == MS_RANDOM_WALK and par[m, P_ALPHA] >= type(lo)(DELTA_ALPHA):
+                f = wp.static(walk.eval)(wo, wi, lo, seed, max_order, ids, par, m, tab)
+                pdf = ms.approximate_pdf(wo, wi, pdf, tab, m)
+        return f, pdf
+
+    @wp.func
+    def sample_walk(wo: Any, lo: Any, ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any), m: int,
+                    tab: wp.array2d(dtype=Any), seed: int):
+        """The random walk's sample: its escaping direction and weight, with the approximate pdf
+        (MIS only; see :func:`wpt.core.bsdf.multiscatter.approximate_pdf`)."""
+        zero = type(wo[0])(0.0)
+        wi, weight, _order = wp.static(walk.sample)(wo, seed, max_order, ids, par, m, tab)
+        if wi[2] <= zero:  # guard: sample-walk-lost
+            return wi, weight, zero
+        _f, pdf_ss = lobe.eval_pdf(ids[m].fresnel, wo, wi, lo, ids, par, m, tab)
+        return wi, weight, ms.approximate_pdf(wo, wi, pdf_ss, tab, m)
+
+    @wp.func
+    def sample_direction(wo: Any, u0: Any, u1: Any, ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any),
+                         m: int, tab: wp.array2d(dtype=Any)):
+        """A direction of the lobe's sampler, or with Kulla-Conty the mixture's: cosine-weighted
+        with the probability of its lobe (u0 reused for the branch taken)."""
+        if wp.static(kulla_conty):
+            sampler = ids[m].sampler
+            if ids[m].multiscatter == MS_KULLA_CONTY and sampler != SAMPLER_COSINE and sampler != SAMPLER_UNIFORM:
+                p = ms.kc_probability(wo, tab, m)
+                if u0 < p:
+                    return sample_cosine_hemisphere(u0 / p, u1, wo)
+                u = wp.min((u0 - p) / (type(p)(1.0) - p), type(p)(ONE_MINUS_EPS))  # guard: sample-kc-u
+                return lobe.sample_dir(wo, u, u1, ids, par, m, tab)
+        return lobe.sample_dir(wo, u0, u1, ids, par, m, tab)
 
     @wp.func
     def sample(wo: Any, u0: Any, u1: Any, lo: Any, ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any),
-               m: int, tab: wp.array2d(dtype=Any)):
+               m: int, tab: wp.array2d(dtype=Any), seed: int):
         zero = type(wo[0])(0.0)
         nothing = type(wo)(zero, zero, zero)
         alpha = par[m, P_ALPHA]
         if alpha < type(alpha)(DELTA_ALPHA):  # guard: sample-delta
             wi = type(wo)(-wo[0], -wo[1], wo[2])
             return wi, lobe.fresnel(ids[m].fresnel, wo[2], par, m, wo), zero, 1
-        wi = lobe.sample_dir(wo, u0, u1, ids, par, m, tab)
+        if wp.static(walk is not None):
+            if ids[m].multiscatter == MS_RANDOM_WALK:
+                wi, weight, pdf = sample_walk(wo, lo, ids, par, m, tab, seed)
+                if pdf <= zero:
+                    return nothing, nothing, zero, 0
+                return wi, weight, pdf, 0
+        wi = sample_direction(wo, u0, u1, ids, par, m, tab)
         if wi[2] <= zero:  # guard: sample-below
             return nothing, nothing, zero, 0
-        f, pdf = lobe.eval_pdf(ids[m].fresnel, wo, wi, lo, ids, par, m, tab)
+        f, pdf = eval_pdf(wo, wi, lo, ids, par, m, tab, seed)
         if pdf <= zero:  # guard: sample-pdf-zero
             return nothing, nothing, zero, 0
         return wi, f / pdf, pdf, 0
@@ -49,4 +122,12 @@ def is_delta(material) -> bool:
     return material.alpha < DELTA_ALPHA
 
 
-KIND = MaterialKind("conductor", make, is_delta=is_delta)
+def table_row(material, row):
+    """``row`` (the NDF's) with the multiple-scattering columns where the mode needs them (a rough
+    conductor with a mode other than ``none``)."""
+    if material.multiscatter == "none" or material.alpha < DELTA_ALPHA:
+        return row
+    return ms.table_columns(material, row)
+
+
+KIND = MaterialKind("conductor", make, table_row=table_row, is_delta=is_delta)

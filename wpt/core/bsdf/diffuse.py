@@ -18,13 +18,13 @@ def lambda_o(wo: Any, ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=An
 
 @wp.func
 def eval_pdf(wo: Any, wi: Any, lo: Any, ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any), m: int,
-             tab: wp.array2d(dtype=Any)):
+             tab: wp.array2d(dtype=Any), seed: int):
     return param3(par, m, P_BASE, wo) * (wi[2] * type(wo[0])(INV_PI)), cosine_hemisphere_pdf(wi)
 
 
 @wp.func
 def sample(wo: Any, u0: Any, u1: Any, lo: Any, ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any), m: int,
-           tab: wp.array2d(dtype=Any)):
+           tab: wp.array2d(dtype=Any), seed: int):
     zero = type(wo[0])(0.0)
     nothing = type(wo)(zero, zero, zero)
     wi = sample_cosine_hemisphere(u0, u1, wo)
@@ -33,7 +33,7 @@ def sample(wo: Any, u0: Any, u1: Any, lo: Any, ids: wp.array(dtype=MaterialIds),
     return wi, param3(par, m, P_BASE, wo), cosine_hemisphere_pdf(wi), 0
 
 
-def make(lobe) -> KindFunctions:
+def make(lobe, multiscatter=()) -> KindFunctions:
     """The diffuse kind does not use the microfacet lobe."""
     return KindFunctions(lambda_o, eval_pdf, sample)
 

@@ -1,19 +1,22 @@
 """What every material kind shares: the typed material record, the kind record and the verbs.
 
 A material reaches the Warp functions as two typed records at index ``m``: ``ids[m]``, a
-:class:`MaterialIds` struct of integer ids (kind, NDF, sampler, masking, Fresnel mode), and
+:class:`MaterialIds` struct of integer ids (kind, NDF, sampler, masking, Fresnel mode,
+multiple-scattering mode), and
 ``par[m, P_*]``, a row of float parameters (generic over float32/float64, like every BSDF
 function). ``tab[m]`` is the material's row of :mod:`wpt.core.tables`.
 
 Every kind implements the same three Warp functions, in the local frame (normal = +z, ``wo``
-towards the camera; pbrt-v4's BxDF interface is the model):
+towards the camera; pbrt-v4's BxDF interface is the model). ``seed`` starts a stream of random
+numbers for a lobe that needs more than ``u0, u1`` (the random walk, whose eval is a stochastic
+estimate too); the others ignore it:
 
 - ``lambda_o(wo, ids, par, m, tab)``: the Smith Lambda(wo) its eval and sample share (0 if none),
   computed once per path vertex for the light sample and the BSDF sample;
-- ``eval_pdf(wo, wi, lo, ids, par, m, tab)``: (f(wo, wi) |cos theta_i| RGB, the density of
+- ``eval_pdf(wo, wi, lo, ids, par, m, tab, seed)``: (f(wo, wi) |cos theta_i| RGB, the density of
   ``sample`` at wi per unit solid angle), both 0 for a delta lobe; ``wo`` and ``wi`` lie above
   the horizon (the dispatcher checks);
-- ``sample(wo, u0, u1, lo, ids, par, m, tab)``: (wi, weight = f |cos_i| / pdf, pdf, is_delta);
+- ``sample(wo, u0, u1, lo, ids, par, m, tab, seed)``: (wi, weight = f |cos_i| / pdf, pdf, is_delta);
   a failed sample has wi = 0, weight 0, pdf 0; a delta sample has pdf 0, is_delta 1 and weight F.
   ``wo`` lies above the horizon.
 """
@@ -35,6 +38,8 @@ MASK_HC, MASK_SEP, MASK_VCAV = (list(names.MASKINGS).index(s) for s in ("height-
 #: Fresnel of ``P_IOR`` (a coat)
 FRESNEL_CONDUCTOR, FRESNEL_ONE, FRESNEL_DIELECTRIC = 0, 1, 2
 assert names.FRESNEL_MODES == ("conductor", "one")
+MS_NONE, MS_TURQUIN, MS_KULLA_CONTY, MS_RANDOM_WALK = range(4)
+assert names.MULTISCATTER == ("none", "turquin", "kulla-conty", "random-walk")
 
 # Columns of a material's float parameters.
 P_ALPHA, P_ETA, P_K, P_BASE, P_IOR = 0, 1, 4, 7, 10
@@ -51,6 +56,7 @@ class MaterialIds:
     sampler: int
     masking: int
     fresnel: int
+    multiscatter: int
 
 
 @wp.func
@@ -82,7 +88,8 @@ class MaterialKind:
     uses_ndf: bool = True
 
 
-def ids_record(kind: str, ndf_index: int, sampler: str, masking: str, fresnel: str) -> np.ndarray:
+def ids_record(kind: str, ndf_index: int, sampler: str, masking: str, fresnel: str,
+               multiscatter: str = "none") -> np.ndarray:
     """One :class:`MaterialIds` record as a numpy structured scalar."""
     rec = np.zeros(1, MaterialIds.numpy_dtype())
     rec["kind"] = list(names.MATERIAL_KINDS).index(kind)
@@ -90,6 +97,7 @@ def ids_record(kind: str, ndf_index: int, sampler: str, masking: str, fresnel: s
     rec["sampler"] = names.SAMPLERS.index(sampler)
     rec["masking"] = list(names.MASKINGS).index(masking)
     rec["fresnel"] = names.FRESNEL_MODES.index(fresnel)
+    rec["multiscatter"] = names.MULTISCATTER.index(multiscatter)
     return rec
 
 

@@ -54,7 +54,9 @@ from wpt.core.shading import (
 
 class Lobe(NamedTuple):
     """What :func:`make_lobe` generates: the NDF dispatchers ``d``, ``smith_lambda``, ``sample_wm``,
-    ``pdf_wm`` (by NDF id), and the lobe's ``lambda_o``, ``eval_pdf`` and ``sample_dir``."""
+    ``pdf_wm`` (by NDF id), the lobe's ``lambda_o``, ``eval_pdf``, ``sample_dir`` and ``fresnel``,
+    and ``ndfs``, the :class:`wpt.core.ndf.Ndf` bundles it was built for (a material's NDF id
+    indexes them)."""
 
     d: Any
     smith_lambda: Any
@@ -64,6 +66,7 @@ class Lobe(NamedTuple):
     eval_pdf: Any
     sample_dir: Any
     fresnel: Any
+    ndfs: tuple
 
 
 def _ndf_dispatch(ndfs):
@@ -144,6 +147,7 @@ def fresnel(mode: int, cos_d: Any, par: wp.array2d(dtype=Any), m: int, like: Any
 def make_lobe(ndfs) -> Lobe:
     """The rough specular lobe over the given :class:`wpt.core.ndf.Ndf` bundles (a material's
     ``ndf`` id indexes this list)."""
+    ndfs = tuple(ndfs)
     ndf_d, ndf_lambda, ndf_sample, ndf_pdf, ndf_density = _ndf_dispatch(list(ndfs))
 
     @wp.func
@@ -224,4 +228,4 @@ def make_lobe(ndfs) -> Lobe:
             return ndf_lambda(ids[m].ndf, wo, alpha, tab, m)
         return type(wo[0])(0.0)
 
-    return Lobe(ndf_d, ndf_lambda, ndf_sample, ndf_pdf, lambda_o, eval_pdf, sample_dir, fresnel)
+    return Lobe(ndf_d, ndf_lambda, ndf_sample, ndf_pdf, lambda_o, eval_pdf, sample_dir, fresnel, ndfs)

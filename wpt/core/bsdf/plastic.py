@@ -71,12 +71,12 @@ def base_eval(wo: Any, wi: Any, par: wp.array2d(dtype=Any), m: int, tab: wp.arra
     return param3(par, m, P_BASE, wo) * scale
 
 
-def make(lobe) -> KindFunctions:
+def make(lobe, multiscatter=()) -> KindFunctions:
     """The plastic's Warp functions on the kernel's microfacet lobe."""
 
     @wp.func
     def eval_pdf(wo: Any, wi: Any, lo: Any, ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any), m: int,
-                 tab: wp.array2d(dtype=Any)):
+                 tab: wp.array2d(dtype=Any), seed: int):
         one = type(wo[0])(1.0)
         fs, ps = lobe.eval_pdf(FRESNEL_DIELECTRIC, wo, wi, lo, ids, par, m, tab)
         f = fs + base_eval(wo, wi, par, m, tab)
@@ -89,7 +89,7 @@ def make(lobe) -> KindFunctions:
 
     @wp.func
     def sample(wo: Any, u0: Any, u1: Any, lo: Any, ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any),
-               m: int, tab: wp.array2d(dtype=Any)):
+               m: int, tab: wp.array2d(dtype=Any), seed: int):
         zero = type(wo[0])(0.0)
         one = type(wo[0])(1.0)
         nothing = type(wo)(zero, zero, zero)
@@ -120,7 +120,7 @@ def make(lobe) -> KindFunctions:
             wi = sample_cosine_hemisphere(u, u1, wo)
         if wi[2] <= zero:
             return nothing, nothing, zero, 0
-        f, pdf = eval_pdf(wo, wi, lo, ids, par, m, tab)
+        f, pdf = eval_pdf(wo, wi, lo, ids, par, m, tab, seed)
         if pdf <= zero:
             return nothing, nothing, zero, 0
         return wi, f / pdf, pdf, 0

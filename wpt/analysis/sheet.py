@@ -1,15 +1,17 @@
-"""Contact sheets of multi-NDF renders: rows = NDFs, columns = roughness.
+"""Contact sheets of multi-NDF (or multi-mode) renders: rows = NDFs, columns = roughness.
 
-``wpt render`` with more than one NDF calls :func:`write_render_sheet` once, after the per-NDF
-images are written. It writes two more files beside them:
+``wpt render`` with more than one NDF or multiple-scattering mode calls :func:`write_render_sheet`
+once, after the per-image files are written. It writes two more files beside them:
 
 - ``sheet_<...>.exr``: the raw float32 RGB renders stacked vertically in the order of ``--ndf``
-  (one "tall" single-part EXR, row i = pixel rows [i H, (i + 1) H)), with the first image's
-  metadata plus ``wpt:rows_ndf`` (the NDF of each row, comma-separated), ``wpt:rows_sampler``,
-  ``wpt:row_height`` and ``wpt:rows_file`` (the per-NDF EXR of each row).
+  (and of ``--multiscatter`` within an NDF; one "tall" single-part EXR, row i = pixel rows
+  [i H, (i + 1) H)), with the first image's metadata plus ``wpt:rows_ndf`` (the NDF of each row,
+  comma-separated), ``wpt:rows_sampler``, ``wpt:rows_multiscatter``, ``wpt:row_height`` and
+  ``wpt:rows_file`` (the EXR of each row).
 - ``sheet_<...>.png``: an sRGB preview of the same rows, separated by thin white gaps, with the
-  NDF name of each row on the left and ``r = <roughness>`` above each ladder column, drawn with
-  the bitmap font :data:`wpt.analysis.font.LABELS` (no matplotlib needed).
+  NDF name of each row (and its multiple-scattering mode, where the rows' modes differ) on the
+  left and ``r = <roughness>`` above each ladder column, drawn with the bitmap font
+  :data:`wpt.analysis.font.LABELS` (no matplotlib needed).
 
 numpy only; the EXR and PNG are written by :mod:`wpt.io.images`.
 """
@@ -25,7 +27,8 @@ import numpy as np
 from wpt.analysis.font import LABELS
 from wpt.errors import WptError
 from wpt.io import images as image_io
-from wpt.names import NDFS
+from wpt.io.outputs import multiscatter_modes
+from wpt.names import MULTISCATTER, NDFS
 from wpt.scene import sphere_centers
 from wpt.scene.camera import camera_basis
 
@@ -101,12 +104,14 @@ def ladder_column_x(scene) -> list[float]:
 
 
 def ndf_tag(ndfs: Sequence[str]) -> str:
-    return "all" if list(ndfs) == list(NDFS) else "+".join(ndfs)
+    ndfs = list(dict.fromkeys(ndfs))
+    return "all" if ndfs == list(NDFS) else "+".join(ndfs)
 
 
 def sheet_stem(stems: Sequence[str], scenes: Sequence) -> str:
     """``sheet_`` + the first image's stem with its NDF replaced by the NDFs' tag (``all`` or
-    ``a+b``) and its sampler by the samplers used (``dcos+vndf``)."""
+    ``a+b``), its sampler by the samplers used (``dcos+vndf``) and its multiple-scattering tag by
+    the modes' (``ms-all`` or ``ms-a+b``)."""
     first, scene = stems[0], scenes[0]
     ndfs = [_scene_ndf(s) for s in scenes]
     head, rest = first[:len(scene.name)], first[len(scene.name):]
@@ -119,7 +124,36 @@ def sheet_stem(stems: Sequence[str], scenes: Sequence) -> str:
         if i >= 0:
             merged = "+".join(sorted(set(samplers)))
             rest = rest[:i] + f"_{merged}_" + rest[i + len(samplers[0]) + 2:]
-    return f"sheet_{head}{rest}"
+    return f"sheet_{head}{_merge_modes(rest, scenes)}"
+
+
+def _merge_modes(rest: str, scenes: Sequence) -> str:
+    """``rest`` of a stem with the multiple-scattering tag of all the scenes' modes (the first
+    stem has none if its mode is ``none``: the tag goes before the spp then)."""
+    modes = list(dict.fromkeys(_scene_modes(s) for s in scenes))
+    if len(modes) == 1:
+        return rest
+    tag = "ms-all" if modes == list(MULTISCATTER) else "ms-" + "+".join(modes)
+    if f"_ms-{modes[0]}_" in rest:
+        return rest.replace(f"_ms-{modes[0]}_", f"_{tag}_", 1)
+    i = rest.find(f"_{scenes[0].spp}spp_")
+    return rest[:i] + f"_{tag}" + rest[i:] if i >= 0 else rest
+
+
+def _scene_modes(scene) -> str:
+    return "+".join(multiscatter_modes(scene))
+
+
+def row_labels(scenes: Sequence) -> list[str]:
+    """The sheet's row labels: each scene's NDF, with its multiple-scattering mode where the
+    scenes' modes differ."""
+    ndfs = [_scene_ndf(s) for s in scenes]
+    modes = [_scene_modes(s) for s in scenes]
+    if len(set(modes)) == 1:
+        return ndfs
+    if len(set(ndfs)) == 1:
+        return modes
+    return [f"{n} {m}" for n, m in zip(ndfs, modes)]
 
 
 def _micro(scene):
@@ -139,11 +173,11 @@ def _scene_sampler(scene) -> str:
 
 def write_contact_sheet(images: Sequence[np.ndarray], ndfs: Sequence[str], roughness: Sequence[float] | None,
                         out: str | os.PathLike, *, stem: str = "sheet", metadata: Mapping | None = None,
-                        column_x: Sequence[float] | None = None) -> list[Path]:
+                        column_x: Sequence[float] | None = None, row_names: Sequence[str] | None = None) -> list[Path]:
     """Write ``<stem>.exr`` (the raw rows stacked vertically, ``wpt:rows_ndf`` in its metadata) and
     ``<stem>.png`` (labelled preview) into ``out``; returns both paths. ``roughness`` and
     ``column_x`` (pixel column of each roughness value) give the column labels; without them the
-    sheet has row labels only."""
+    sheet has row labels only. ``row_names`` are the rows' labels if not the NDFs."""
     images = [np.asarray(im, dtype=np.float32) for im in images]
     if len(images) != len(ndfs):
         raise WptError(f"contact sheet: {len(images)} images for {len(ndfs)} NDFs")
@@ -157,7 +191,7 @@ def write_contact_sheet(images: Sequence[np.ndarray], ndfs: Sequence[str], rough
         raise WptError(f"contact sheet: images differ in size ({', '.join(str(im.shape) for im in images)})")
     tall = np.concatenate(images, axis=0)
     labels = [roughness_label(r) for r in roughness] if roughness is not None and column_x is not None else []
-    sheet = compose_sheet(images, list(ndfs), labels, list(column_x) if labels else [])
+    sheet = compose_sheet(images, list(row_names or ndfs), labels, list(column_x) if labels else [])
     image_io.write_exr(exr, tall, meta)
     image_io.write_png_preview(png, sheet)
     return [exr, png]
@@ -171,6 +205,8 @@ def write_render_sheet(scenes: Sequence, stems: Sequence[str], images: Sequence[
     meta["wpt:ndf"] = ",".join(ndfs)
     meta["wpt:sampler"] = ",".join(dict.fromkeys(_scene_sampler(s) for s in scenes))
     meta["wpt:rows_sampler"] = ",".join(_scene_sampler(s) for s in scenes)
+    meta["wpt:multiscatter"] = ",".join(dict.fromkeys(_scene_modes(s) for s in scenes))
+    meta["wpt:rows_multiscatter"] = ",".join(_scene_modes(s) for s in scenes)
     meta["wpt:rows_file"] = ",".join(f"{st}.exr" for st in stems)
     meta["wpt:scene_digest"] = ",".join(str(m.get("wpt:scene_digest", "")) for m in metas)
     for key in ("wpt:render_seconds", "wpt:compile_seconds"):
@@ -179,4 +215,4 @@ def write_render_sheet(scenes: Sequence, stems: Sequence[str], images: Sequence[
     roughness = ladder.roughness if ladder is not None else None
     column_x = ladder_column_x(scenes[0]) if ladder is not None else None
     return write_contact_sheet(images, ndfs, roughness, out, stem=sheet_stem(stems, scenes), metadata=meta,
-                               column_x=column_x)
+                               column_x=column_x, row_names=row_labels(scenes))

@@ -19,6 +19,7 @@ NDF_NAMES_HELP = ", ".join(names.NDFS)
 SAMPLER_NAMES_HELP = ", ".join(names.SAMPLERS)
 MASKING_NAMES_HELP = ", ".join(names.MASKINGS)
 MATERIAL_NAMES_HELP = ", ".join((*names.CONDUCTORS, "plastic"))
+MULTISCATTER_NAMES_HELP = ", ".join(names.MULTISCATTER)
 
 
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -74,6 +75,16 @@ def parse_ndfs(text: str) -> list[str]:
     for n in ndfs:
         sc.check_ndf(n)
     return ndfs
+
+
+def parse_multiscatter(text: str) -> list[str]:
+    """``MODE[,MODE...]`` or ``all`` (every mode, in :data:`wpt.names.MULTISCATTER` order)."""
+    if text.strip() == "all":
+        return list(names.MULTISCATTER)
+    modes = parse_list(text, "multiscatter")
+    for m in modes:
+        names.check("multiscatter mode", m, names.MULTISCATTER)
+    return modes
 
 
 def check_out_dir(out: Path) -> None:

@@ -15,6 +15,7 @@ from wpt.cli.flags import (
     EXIT_INTERRUPTED,
     MASKING_NAMES_HELP,
     MATERIAL_NAMES_HELP,
+    MULTISCATTER_NAMES_HELP,
     NDF_NAMES_HELP,
     SAMPLER_NAMES_HELP,
     _add,
@@ -23,13 +24,14 @@ from wpt.cli.flags import (
     check_out_dir,
     init_warp_quietly,
     parse_list,
+    parse_multiscatter,
     parse_ndfs,
     parse_resolution,
 )
 from wpt.errors import WptError
-from wpt.limits import MAX_THREADS, check_render_size
 from wpt.io.atomic import together
 from wpt.io.outputs import file_tag, image_metadata, output_stem, unique
+from wpt.limits import MAX_THREADS, check_render_size
 
 
 def add_parser(sub, formatter_class) -> None:
@@ -60,6 +62,10 @@ def add_parser(sub, formatter_class) -> None:
          help=f"Microfacet sampling strategy ({SAMPLER_NAMES_HELP}); not every NDF supports every one.")
     _add(r, "--masking", metavar="NAME", default=None, shown_default="height-correlated, or the scene's",
          help=f"Masking-shadowing function ({MASKING_NAMES_HELP}).")
+    _add(r, "--multiscatter", metavar="MODE[,MODE...]|all", default=None, shown_default="none, or the scene's",
+         help=f"Multiple scattering of the conductors ({MULTISCATTER_NAMES_HELP}), one image per mode and "
+              "NDF; 'all' renders every mode. random-walk needs an NDF with a visible-normal sampler "
+              "and height-correlated masking. The plastic coat keeps its single-scattering lobe.")
     _add(r, "--material", metavar="NAME", default=None, shown_default="gold",
          help=f"Ladder sphere material ({MATERIAL_NAMES_HELP}); used by the 'metal' row.")
     _add(r, "--rows", metavar="ROW[,ROW...]", default=None, shown_default="metal",
@@ -108,6 +114,7 @@ def _plan(args) -> tuple[list, dict]:
 
     # Registry checks.
     ndfs = parse_ndfs(args.ndf) if args.ndf is not None else None
+    modes = parse_multiscatter(args.multiscatter) if args.multiscatter is not None else None
     if args.masking is not None:
         sc.check_masking(args.masking)
     if args.sampler is not None:
@@ -119,20 +126,22 @@ def _plan(args) -> tuple[list, dict]:
     if args.scene is None:
         label = "ladder (built-in)"
         for n in ndfs or ["ggx"]:
-            scenes.append(sc.default_ladder(
-                n, roughness if roughness is not None else sc.DEFAULT_ROUGHNESS,
-                material=args.material or "gold", rows=rows or ("metal",), sampler=args.sampler,
-                masking=args.masking or "height-correlated",
-                spp=args.spp if args.spp is not None else 64,
-                seed=args.seed if args.seed is not None else 0,
-            ))
+            for mode in modes or ["none"]:
+                scenes.append(sc.default_ladder(
+                    n, roughness if roughness is not None else sc.DEFAULT_ROUGHNESS,
+                    material=args.material or "gold", rows=rows or ("metal",), sampler=args.sampler,
+                    masking=args.masking or "height-correlated",
+                    spp=args.spp if args.spp is not None else 64,
+                    seed=args.seed if args.seed is not None else 0, multiscatter=mode,
+                ))
     else:
         label = str(args.scene)
         for n in ndfs or [None]:
-            scenes.append(sc.load_scene(
-                args.scene, ndf=n, roughness=roughness, material=args.material, rows=rows,
-                sampler=args.sampler, masking=args.masking, spp=args.spp, seed=args.seed,
-            ))
+            for mode in modes or [None]:
+                scenes.append(sc.load_scene(
+                    args.scene, ndf=n, roughness=roughness, material=args.material, rows=rows,
+                    sampler=args.sampler, masking=args.masking, spp=args.spp, seed=args.seed, multiscatter=mode,
+                ))
     first = scenes[0]
     if first.ladder is not None:
         material = ",".join(unique(sc.ladder_row_materials(first)))
@@ -191,7 +200,7 @@ def run(args) -> int:
                 written.append(str(p))
                 print(p, flush=True)
             rendered.append((image, meta))
-        if len(plan) > 1:  # several NDFs: one contact sheet of all rows (see wpt.analysis.sheet)
+        if len(plan) > 1:  # several NDFs or modes: one contact sheet of all rows (see wpt.analysis.sheet)
             from wpt.analysis.sheet import write_render_sheet
 
             with together():

@@ -46,6 +46,11 @@ def file_tag(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()[:6]
 
 
+def multiscatter_modes(scene) -> list[str]:
+    """The multiple-scattering modes of a scene's conductors (``["none"]`` without conductors)."""
+    return unique(m.multiscatter for m in scene.materials if m.kind == "conductor") or ["none"]
+
+
 def output_stem(scene, resolution: tuple[int, int] | None, file_tag: str | None = None) -> str:
     """A file name (without extension) that says what the image holds. A scene read from a file
     carries that file's :func:`file_tag` after its name, so that two files with the same stem
@@ -65,6 +70,9 @@ def output_stem(scene, resolution: tuple[int, int] | None, file_tag: str | None 
     if micro:
         parts.append("+".join(unique(m.sampler for m in micro)))
         parts.append("+".join(unique(MASKINGS.get(m.masking, m.masking) for m in micro)))
+    modes = multiscatter_modes(scene)
+    if modes != ["none"]:  # single scattering keeps the names it always had
+        parts.append("ms-" + "+".join(modes))
     parts += [f"{scene.spp}spp", f"s{scene.seed}"]
     if resolution is not None:
         parts.append(f"{resolution[0]}x{resolution[1]}")
@@ -95,6 +103,7 @@ def image_metadata(scene, *, scene_label: str, material: str, render_seconds: fl
         "wpt:alpha": ",".join(repr(float(v)) for v in alpha),
         "wpt:sampler": ",".join(unique(m.sampler for m in micro)),
         "wpt:masking": ",".join(unique(m.masking for m in micro)),
+        "wpt:multiscatter": ",".join(multiscatter_modes(scene)),
         "wpt:spp": int(scene.spp),
         "wpt:seed": int(scene.seed),
         "wpt:max_depth": int(scene.max_depth),

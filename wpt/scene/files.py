@@ -63,14 +63,14 @@ _LIGHT_KEYS = {
 }
 _MATERIAL_KEYS = (
     "kind", "preset", "eta", "k", "fresnel", "ndf", "roughness", "alpha", "sampler", "masking",
-    "base", "coat_ior",
+    "base", "coat_ior", "multiscatter",
 )
 _OBJECT_KEYS = {
     "sphere": ("type", "center", "radius", "subdivisions", "material"),
     "plane": ("type", "center", "size", "normal", "material"),
     "mesh": ("type", "file", "translate", "scale", "material"),
 }
-_LADDER_KEYS = ("ndf", "roughness", "material", "rows", "sampler", "masking")
+_LADDER_KEYS = ("ndf", "roughness", "material", "rows", "sampler", "masking", "multiscatter")
 
 CAMERA_DEFAULTS = {"up": (0.0, 1.0, 0.0), "fov": 45.0, "width": 512, "height": 512}
 
@@ -244,7 +244,7 @@ def _parse_ladder_table(data: dict, f: _File) -> dict:
     lad = f.table(data["ladder"], "ladder")
     f.check_keys(lad, _LADDER_KEYS, "ladder")
     out: dict[str, Any] = {}
-    for key in ("ndf", "material", "sampler", "masking"):
+    for key in ("ndf", "material", "sampler", "masking", "multiscatter"):
         if key in lad:
             out[key] = f.string(lad[key], f"ladder.{key}")
     if "roughness" in lad:
@@ -268,7 +268,7 @@ def _parse_ladder_table(data: dict, f: _File) -> dict:
 
 
 def _parse_material(name: str, m: dict, f: _File, ndf_override: str | None, sampler_override: str | None,
-                    masking_override: str | None) -> Material:
+                    masking_override: str | None, multiscatter_override: str | None = None) -> Material:
     where = f"materials.{name}"
     f.table(m, where)
     f.check_keys(m, _MATERIAL_KEYS, where)
@@ -276,7 +276,8 @@ def _parse_material(name: str, m: dict, f: _File, ndf_override: str | None, samp
     fresnel = f.string(m.get("fresnel", "conductor"), f"{where}.fresnel", FRESNEL_MODES)
 
     if kind == "diffuse":
-        for key in ("preset", "eta", "k", "fresnel", "ndf", "roughness", "alpha", "sampler", "masking", "coat_ior"):
+        for key in ("preset", "eta", "k", "fresnel", "ndf", "roughness", "alpha", "sampler", "masking", "coat_ior",
+                    "multiscatter"):
             if key in m:
                 raise f.err(f"key '{where}.{key}' does not apply to kind 'diffuse' (it uses only 'base')")
         base = f.vec3(m.get("base", [0.8, 0.8, 0.8]), f"{where}.base", scalar_ok=True, nonneg=True)
@@ -312,6 +313,9 @@ def _parse_material(name: str, m: dict, f: _File, ndf_override: str | None, samp
         for key in ("preset", "eta", "k"):
             if key in m:
                 raise f.err(f"key '{where}.{key}' does not apply to kind 'plastic'")
+        if "multiscatter" in m:
+            raise f.err(f"key '{where}.multiscatter' does not apply to kind 'plastic' (its coat keeps its "
+                        "single-scattering lobe; multiscatter is for conductors)")
         base = f.vec3(m.get("base", list(PLASTIC_BASE)), f"{where}.base", scalar_ok=True, nonneg=True)
         coat = f.number(m.get("coat_ior", PLASTIC_COAT_IOR), f"{where}.coat_ior", positive=True)
         return Material(kind="plastic", base=base, coat_ior=coat, **common)
@@ -329,12 +333,15 @@ def _parse_material(name: str, m: dict, f: _File, ndf_override: str | None, samp
     else:
         preset = f.string(m.get("preset", "gold"), f"{where}.preset", tuple(CONDUCTORS))
         eta, k = CONDUCTORS[preset]
-    return Material(kind="conductor", eta=eta, k=k, **common)
+    ms = multiscatter_override or f.string(m.get("multiscatter", "none"), f"{where}.multiscatter")
+    f.wrap(names.check_multiscatter, ms, ndf_name, masking, where=f"{where}.multiscatter")
+    return Material(kind="conductor", eta=eta, k=k, multiscatter=ms, **common)
 
 
 def _parse_general(data: dict, f: _File, base_dir: Path, *, ndf: str | None, sampler: str | None,
-                   masking: str | None) -> tuple[dict, tuple[Material, ...], tuple[MeshObject, ...],
-                                                 tuple[AreaLight, ...], Camera, tuple[float, float, float]]:
+                   masking: str | None, multiscatter: str | None = None
+                   ) -> tuple[dict, tuple[Material, ...], tuple[MeshObject, ...], tuple[AreaLight, ...], Camera,
+                              tuple[float, float, float]]:
     """The tables of a general scene file: (render settings, materials, objects, lights, camera,
     environment radiance)."""
     render = _parse_render(data, f)
@@ -346,7 +353,7 @@ def _parse_general(data: dict, f: _File, base_dir: Path, *, ndf: str | None, sam
     mats_t = f.table(data.get("materials", {}), "materials")
     mat_names = list(mats_t)
     materials = tuple(
-        _parse_material(name, mats_t[name], f, ndf, sampler, masking) for name in mat_names
+        _parse_material(name, mats_t[name], f, ndf, sampler, masking, multiscatter) for name in mat_names
     )
     objects = _parse_objects(data, f, base_dir, mat_names)
     lights = _parse_lights(data, f, base_dir)
@@ -508,14 +515,16 @@ def load_scene(
     masking: str | None = None,
     spp: int | None = None,
     seed: int | None = None,
+    multiscatter: str | None = None,
 ) -> SceneSpec:
     """Build a SceneSpec from a TOML scene file. Arguments that are not None override the file:
 
     * for a ``[ladder]`` file every argument overrides the matching ``[ladder]``/``[render]`` key;
     * for a general file ``ndf`` replaces the NDF of every microfacet material (and resets its
       sampler to ``sampler`` or the new NDF's default), ``sampler`` and ``masking`` replace those
-      of every microfacet material, ``spp``/``seed`` replace ``[render]``; ``roughness``,
-      ``material`` and ``rows`` are ladder-only and raise WptError.
+      of every microfacet material, ``multiscatter`` that of every conductor, ``spp``/``seed``
+      replace ``[render]``; ``roughness``, ``material`` and ``rows`` are ladder-only and raise
+      WptError.
     """
     data, f = read_toml(path)
     name = Path(path).stem
@@ -533,6 +542,7 @@ def load_scene(
             rows=rows if rows is not None else lad.get("rows", ("metal",)),
             sampler=sampler if sampler is not None else (lad.get("sampler") if ndf is None else None),
             masking=masking if masking is not None else lad.get("masking", "height-correlated"),
+            multiscatter=multiscatter if multiscatter is not None else lad.get("multiscatter", "none"),
             spp=spp if spp is not None else render.get("spp", 64),
             seed=seed if seed is not None else render.get("seed", 0),
         )
@@ -547,7 +557,7 @@ def load_scene(
             raise WptError(f"{f.shown}: {arg} applies only to ladder scenes (this file has no [ladder] table)")
     base_dir = Path(path).parent
     render, materials, objects, lights, camera, env = _parse_general(
-        data, f, base_dir, ndf=ndf, sampler=sampler, masking=masking
+        data, f, base_dir, ndf=ndf, sampler=sampler, masking=masking, multiscatter=multiscatter
     )
     scene = SceneSpec(
         name=name,

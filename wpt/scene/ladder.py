@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from wpt import limits
+from wpt import limits, names
 from wpt.errors import WptError
 from wpt.scene.meshes import ICOSPHERE_SUBDIVISIONS, icosphere, quad
 from wpt.scene.spec import (
@@ -108,9 +108,11 @@ def ladder_row_materials(scene: SceneSpec) -> tuple[str, ...]:
 
 
 def ladder_material(
-    kind_name: str, ndf: str, roughness: float, sampler: str, masking: str, name: str = ""
+    kind_name: str, ndf: str, roughness: float, sampler: str, masking: str, name: str = "",
+    multiscatter: str = "none",
 ) -> Material:
-    """The material of one ladder sphere: a conductor preset or the ladder plastic."""
+    """The material of one ladder sphere: a conductor preset (with ``multiscatter``) or the ladder
+    plastic (whose coat keeps its single-scattering lobe)."""
     alpha = roughness**2
     if kind_name == "plastic":
         return Material(
@@ -121,7 +123,7 @@ def ladder_material(
     eta, k = CONDUCTORS[kind_name]
     return Material(
         kind="conductor", ndf=ndf, roughness=roughness, alpha=alpha, sampler=sampler,
-        masking=masking, fresnel="conductor", eta=eta, k=k, name=name,
+        masking=masking, fresnel="conductor", eta=eta, k=k, name=name, multiscatter=multiscatter,
     )
 
 
@@ -136,13 +138,16 @@ def default_ladder(
     spp: int = 64,
     seed: int = 0,
     name: str = "ladder",
+    multiscatter: str = "none",
 ) -> SceneSpec:
     """The roughness ladder: one row of spheres per entry of ``rows``, one sphere per roughness
     value (alpha = r**2), on a grey ground under a constant sky and one square area light.
-    ``sampler`` None picks the NDF's default sampler. See docs/reference.md, "The default ladder"."""
+    ``sampler`` None picks the NDF's default sampler; ``multiscatter`` is the metal rows' mode. See
+    docs/reference.md, "The default ladder"."""
     check_ndf(ndf)
     sampler = resolve_sampler(ndf, sampler)
     check_masking(masking)
+    names.check_multiscatter(multiscatter, ndf, masking)
     check_ladder_material(material)
     rows = check_rows(rows)
     roughness = check_roughness(roughness)
@@ -158,7 +163,7 @@ def default_ladder(
         mat_name = _row_material_name(row, material, rows)
         for i, r in enumerate(roughness):
             label = f"{mat_name}_r{r!r}"
-            materials.append(ladder_material(mat_name, ndf, r, sampler, masking, name=label))
+            materials.append(ladder_material(mat_name, ndf, r, sampler, masking, name=label, multiscatter=multiscatter))
             v, f, nn = icosphere(centers[j * n + i], 1.0, ICOSPHERE_SUBDIVISIONS)
             objects.append(MeshObject(v, f, nn, material=len(materials) - 1, name=f"sphere_{j}_{i}"))
     materials.append(Material(kind="diffuse", base=GROUND_ALBEDO, name="ground"))
@@ -179,5 +184,6 @@ def default_ladder(
         max_depth=8,
         rr_depth=5,
         seed=seed,
-        ladder=Ladder(ndf=ndf, roughness=roughness, alpha=tuple(r**2 for r in roughness), rows=rows),
+        ladder=Ladder(ndf=ndf, roughness=roughness, alpha=tuple(r**2 for r in roughness), rows=rows,
+                      multiscatter=multiscatter),
     )

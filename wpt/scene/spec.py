@@ -89,6 +89,7 @@ class Ladder:
     roughness: tuple[float, ...]
     alpha: tuple[float, ...]
     rows: tuple[str, ...] = ("metal",)
+    multiscatter: str = "none"  # the metal rows' mode
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 import warp as wp
+
 from wpt import _warp
 from wpt.core import albedo, tables
 from wpt.core.ndf._common import table_pos
@@ -152,8 +153,10 @@ def kc_probability(wo: Any, tab: wp.array2d(dtype=Any), m: int):
     one = type(wo[0])(1.0)
     third = type(wo[0])(1.0 / 3.0)
     e = albedo_at(tab, m, wo[2])
-    w_ms = (one - e) * (tab[m, tables.TAB_MS_FMS] + tab[m, tables.TAB_MS_FMS + 1] + tab[m, tables.TAB_MS_FMS + 2]) * third
-    w_ss = e * (tab[m, tables.TAB_MS_F0] + tab[m, tables.TAB_MS_F0 + 1] + tab[m, tables.TAB_MS_F0 + 2]) * third
+    f_ms = tab[m, tables.TAB_MS_FMS] + tab[m, tables.TAB_MS_FMS + 1] + tab[m, tables.TAB_MS_FMS + 2]
+    f_0 = tab[m, tables.TAB_MS_F0] + tab[m, tables.TAB_MS_F0 + 1] + tab[m, tables.TAB_MS_F0 + 2]
+    w_ms = (one - e) * f_ms * third
+    w_ss = e * f_0 * third
     p = w_ms / wp.max(w_ms + w_ss, type(e)(1.0e-6))  # guard: ms-kc-prob-den
     return wp.min(p, type(e)(0.9))
 

@@ -21,11 +21,11 @@ table for its value; its MIS weights use :func:`approximate_pdf`, built from the
 
 **The table** (per material, in its row of :mod:`wpt.core.tables`): E with F = 1 at the material's
 own alpha, so nothing is interpolated in alpha, on :data:`N_MS` mu nodes adapted to alpha
-(:func:`albedo_nodes`): (j/64)^2, denser still in the first cell, dense near grazing, and
-12 alpha (k/48)^2, dense where the masking term bends E (mu ~ alpha); the kernel interpolates linearly between nodes (binary
-search), which stays within 4e-4 of direct quadrature at every off-node mu for every rough lobe
-(roughness 0.032..1) (tests/test_multiscatter.py). E is the renderer's own eval integrated in float64
-(:func:`wpt.core.albedo.lobe_albedo`) and kept in wpt's disk cache like the plastic's coat table;
+(:func:`albedo_nodes`): (j/64)^2, dense near grazing (denser still in the first cell), and
+12 alpha (k/48)^2, dense where the masking term bends E (mu ~ alpha); the kernel interpolates
+linearly between nodes (binary search), which stays within 4e-4 of direct quadrature at every
+off-node mu for every rough lobe (roughness 0.032..1; tests/test_multiscatter.py). E is the
+renderer's own eval integrated in float64 (:func:`wpt.core.albedo.lobe_albedo`) and kept in wpt's disk cache like the plastic's coat table;
 E_avg is exact for the interpolant, so Kulla-Conty's albedo is 1 to the interpolation error.
 """
 
@@ -48,8 +48,9 @@ N_MS = tables.N_MS
 
 def albedo_nodes(alpha: float) -> np.ndarray:
     """The N_MS mu nodes of a lobe's albedo table at ``alpha``: (j/64)^2 with (j/256)^2 for
-    j = 3..7 in the first cell, and 12 alpha (k/48)^2 between mu_0 and 1, the widest gaps halved until there are N_MS; the first node mu_0 = 1e-4 is
-    :data:`wpt.core.albedo.MU`'s (wo in the horizon has nothing to integrate)."""
+    j = 3..7 in the first cell, and 12 alpha (k/48)^2, between mu_0 and 1, the widest gaps halved
+    until there are N_MS; the first node mu_0 = 1e-4 is :data:`wpt.core.albedo.MU`'s (wo in the
+    horizon has nothing to integrate)."""
     mu0 = albedo.MU[0]
     grazing = np.concatenate([(np.arange(65) / 64.0) ** 2, (np.arange(3, 8) / 256.0) ** 2])
     masking = 12.0 * alpha * (np.arange(1, 49) / 48.0) ** 2

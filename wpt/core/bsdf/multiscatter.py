@@ -25,8 +25,9 @@ own alpha, so nothing is interpolated in alpha, on :data:`N_MS` mu nodes adapted
 12 alpha (k/48)^2, dense where the masking term bends E (mu ~ alpha); the kernel interpolates
 linearly between nodes (binary search), which stays within 4e-4 of direct quadrature at every
 off-node mu for every rough lobe (roughness 0.032..1; tests/test_multiscatter.py). E is the
-renderer's own eval integrated in float64 (:func:`wpt.core.albedo.lobe_albedo`) and kept in wpt's disk cache like the plastic's coat table;
-E_avg is exact for the interpolant, so Kulla-Conty's albedo is 1 to the interpolation error.
+renderer's own eval integrated in float64 (:func:`wpt.core.albedo.lobe_albedo`) and kept in
+wpt's disk cache like the plastic's coat table; E_avg is exact for the interpolant, so
+Kulla-Conty's albedo is 1 to the interpolation error.
 """
 
 from __future__ import annotations

@@ -291,3 +291,110 @@ def test_single_scattering_kernel_has_no_multiscatter_code():
 
 def test_material_default_is_single_scattering():
     assert Material().multiscatter == "none"
+
+
+# --- the CLI, scene files and names --------------------------------------------------------------
+
+from test_cli import SCENES, TINY_ARGS, fake_render, files_in, run  # noqa: E402,F401 (fake_render: a fixture)
+
+
+def test_render_one_image_per_mode_and_a_sheet(tmp_path, capsys, fake_render):
+    from wpt.io import images as image_io
+
+    rc, out, _ = run(["render", "--multiscatter", "all", *TINY_ARGS, "--out", str(tmp_path)], capsys)
+    assert rc == 0
+    modes = [c["scene"].materials[0].multiscatter for c in fake_render]
+    assert modes == list(names.MULTISCATTER)
+    assert all(m.multiscatter == "none" for c in fake_render for m in c["scene"].materials if m.kind != "conductor")
+    names_ = files_in(tmp_path)
+    assert sum("_ms-" not in n and not n.startswith("sheet") for n in names_) == 2  # none keeps its old name
+    for mode in names.MULTISCATTER[1:]:
+        assert any(f"_ms-{mode}_" in n for n in names_), (mode, names_)
+    sheet = next(tmp_path.glob("sheet_*_ms-all_*.exr"))
+    _, meta = image_io.read_exr(sheet)
+    assert meta["wpt:rows_multiscatter"] == ",".join(names.MULTISCATTER) and meta["wpt:rows_ndf"] == "ggx,ggx,ggx,ggx"
+    _, meta = image_io.read_exr(next(tmp_path.glob("*_ms-turquin_*.exr")))
+    assert meta["wpt:multiscatter"] == "turquin"
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--multiscatter", "bogus"], ("multiscatter mode", "'bogus'", "turquin", "kulla-conty")),
+    (["--multiscatter", "random-walk", "--ndf", "phong"], ("random-walk", "'phong'", "ggx", "beckmann")),
+    (["--multiscatter", "random-walk", "--masking", "separable"], ("random-walk", "height-correlated")),
+    (["--multiscatter", "turquin,"], ("empty name",)),
+])
+def test_render_rejects_bad_modes(tmp_path, capsys, fake_render, argv, words):
+    rc, out, err = run(["render", *argv, *TINY_ARGS, "--out", str(tmp_path / "o")], capsys)
+    assert rc == 2 and not fake_render and not (tmp_path / "o").exists()
+    line = err.strip().splitlines()[0]
+    assert all(w in line for w in words), err
+
+
+def _scene_file(tmp_path, body: str) -> Path:
+    p = tmp_path / "s.toml"
+    p.write_text(body)
+    return p
+
+
+def test_scene_files_take_multiscatter(tmp_path):
+    from wpt import scene as S
+
+    lad = S.load_scene(_scene_file(tmp_path, '[ladder]\nrows = ["metal", "plastic"]\nmultiscatter = "kulla-conty"\n'))
+    assert {m.multiscatter for m in lad.materials if m.kind == "conductor"} == {"kulla-conty"}
+    assert {m.multiscatter for m in lad.materials if m.kind != "conductor"} == {"none"}
+    general = (SCENES / "furnace.toml").read_text().replace('masking = "height-correlated"',
+                                                           'masking = "height-correlated"\nmultiscatter = "turquin"')
+    sc = S.load_scene(_scene_file(tmp_path, general))
+    assert sc.materials[0].multiscatter == "turquin"
+    assert S.load_scene(_scene_file(tmp_path, general), multiscatter="none").materials[0].multiscatter == "none"
+
+
+FURNACE_MATERIAL = 'kind = "conductor"\nfresnel = "one"\nndf = "ggx"\n'
+
+
+@pytest.mark.parametrize("material, words", [
+    ('kind = "plastic"\nmultiscatter = "turquin"\n', ("materials.white.multiscatter", "plastic")),
+    ('kind = "conductor"\nndf = "gaussian"\nmultiscatter = "random-walk"\n', ("materials.white.multiscatter",
+                                                                            "gaussian", "ggx")),
+    ('kind = "conductor"\nmultiscatter = "both"\n', ("'both'", "kulla-conty")),
+])
+def test_scene_files_reject_bad_multiscatter(tmp_path, material, words):
+    from wpt import scene as S
+    from wpt.errors import WptError
+
+    text = (SCENES / "furnace.toml").read_text()
+    assert FURNACE_MATERIAL in text
+    for body in (text.replace(FURNACE_MATERIAL, material), '[ladder]\nmultiscatter = "both"\n'):
+        with pytest.raises(WptError) as e:
+            S.load_scene(_scene_file(tmp_path, body))
+        if "ladder" in body:
+            assert "ladder.multiscatter" in str(e.value) and "'both'" in str(e.value), str(e.value)
+        else:
+            assert all(w in str(e.value) for w in words), str(e.value)
+
+
+def test_api_rejects_multiscatter_where_it_does_not_apply():
+    from wpt.errors import WptError
+
+    for kw, words in ((dict(kind="plastic", multiscatter="turquin"), ("conductors", "plastic")),
+                      (dict(kind="conductor", ndf="phong", multiscatter="random-walk"), ("phong", "ggx"))):
+        with pytest.raises(WptError) as e:
+            wpt.bsdf.make(**kw)
+        assert all(w in str(e.value) for w in words), str(e.value)
+
+
+def test_converge_furnace_reference_of_a_compensated_mode_is_one(tmp_path):
+    # the study converges to the reference 1 (slope ~ -1/2 on log RMSE vs log spp; a biased mode
+    # would flatten as the error meets its bias): 2 rungs at 128 x 64, 1..32 spp
+    from wpt.analysis import converge as cv
+
+    report = cv.run_study(ndfs=["ggx"], runs=[("ggx", "vndf")], skipped=[], roughness=[0.6, 1.0],
+                          masking="height-correlated", seed=0, steps=cv.doubling_steps(1, 32), resolution=(128, 64),
+                          threads=2, out=tmp_path, multiscatter="kulla-conty")
+    (res,) = report["results"]
+    assert report["multiscatter"] == "kulla-conty" and "ms-kulla-conty" in cv.output_stem(report)
+    assert -0.6 < res["slope_vs_spp"] < -0.4, res["slope_vs_spp"]
+    ref = cv.furnace_reference(cv.furnace_scene(cv.ladder_for("ggx", [0.6, 1.0], None, masking="height-correlated",
+                                                              seed=0, spp=1, resolution=(128, 64),
+                                                              multiscatter="turquin")))
+    assert np.all(ref.image == 1.0)

@@ -163,6 +163,20 @@ def albedo_table(ndf: str, alpha: float, masking: str = "height-correlated", n: 
     return AlbedoTable(ndf, float(alpha), masking, v, mu, e, CubicSpline(v, e))
 
 
+def _unit_albedo(mu) -> np.ndarray:
+    return np.ones_like(np.asarray(mu, dtype=np.float64))
+
+
+def sphere_albedo(material: Material) -> Callable:
+    """E(mu_o) of a furnace sphere's F = 1 conductor: :func:`albedo_table` for single scattering,
+    1 for a multiple-scattering mode (Turquin and Kulla-Conty restore it by construction, to their
+    table's interpolation error < 4e-4; the random walk conserves energy up to its order cap's
+    loss < 1e-4)."""
+    if material.multiscatter != "none":
+        return _unit_albedo
+    return albedo_table(material.ndf, material.alpha, material.masking)
+
+
 # --------------------------------------------------------------------------------------------
 # Scenes
 # --------------------------------------------------------------------------------------------
@@ -190,7 +204,7 @@ def ladder_spheres(scene: SceneSpec) -> list[Sphere]:
 
 def furnace_scene(ladder: SceneSpec) -> SceneSpec:
     """The ladder's spheres alone (no ground, no area light), each a conductor with F = 1 and
-    the rung's NDF, alpha, sampler and masking, under a constant environment of radiance 1;
+    the rung's NDF, alpha, sampler, masking and multiple-scattering mode, under a constant environment of radiance 1;
     same camera and render settings."""
     spheres = [o for o in ladder.objects if o.name.startswith("sphere_")]
     used = sorted({o.material for o in spheres})
@@ -200,7 +214,7 @@ def furnace_scene(ladder: SceneSpec) -> SceneSpec:
         src = ladder.materials[m]
         mats.append(Material(kind="conductor", ndf=src.ndf, roughness=src.roughness, alpha=src.alpha,
                              sampler=src.sampler, masking=src.masking, fresnel="one",
-                             name=f"furnace_r{src.roughness!r}"))
+                             name=f"furnace_r{src.roughness!r}", multiscatter=src.multiscatter))
     objs = tuple(dataclasses.replace(o, material=remap[o.material]) for o in spheres)
     return dataclasses.replace(ladder, name="furnace_ladder", materials=tuple(mats), objects=objs,
                                env_radiance=(FURNACE_RADIANCE,) * 3, area_lights=())
@@ -280,7 +294,7 @@ def furnace_image(scene: SceneSpec, sub: int = SUBPIXEL, tables: Sequence[Albedo
     cam = scene.camera
     spheres = ladder_spheres(scene)
     if tables is None:
-        tables = [albedo_table(s.material.ndf, s.material.alpha, s.material.masking) for s in spheres]
+        tables = [sphere_albedo(s.material) for s in spheres]
     img = np.ones((cam.height, cam.width))
     offs, wts = pixel_rule(sub)
     chunk = max(1, 1_000_000 // (sub * sub))
@@ -303,7 +317,7 @@ def furnace_reference(scene: SceneSpec, sub: int = SUBPIXEL) -> Reference:
     """The exact furnace reference of a furnace scene (see the module docstring)."""
     t0 = time.perf_counter()
     spheres = ladder_spheres(scene)
-    tables = [albedo_table(s.material.ndf, s.material.alpha, s.material.masking) for s in spheres]
+    tables = [sphere_albedo(s.material) for s in spheres]
     t1 = time.perf_counter()
     img = furnace_image(scene, sub, tables)
     masks = rung_masks(scene)
@@ -625,8 +639,10 @@ def self_reference(scene: SceneSpec, n: int, *, seed: int, out, threads: int, de
     return image_reference(scene, img, "self", dict(info, reused=False, render_seconds=r.render_seconds))
 
 
-def ladder_for(ndf: str, roughness, sampler: str | None, *, masking: str, seed: int, spp: int, resolution):
-    s = sc.default_ladder(ndf, roughness, sampler=sampler, masking=masking, spp=spp, seed=seed)
+def ladder_for(ndf: str, roughness, sampler: str | None, *, masking: str, seed: int, spp: int, resolution,
+               multiscatter: str = "none"):
+    s = sc.default_ladder(ndf, roughness, sampler=sampler, masking=masking, spp=spp, seed=seed,
+                          multiscatter=multiscatter)
     return sc.with_resolution(s, *resolution) if resolution else s
 
 
@@ -645,7 +661,7 @@ def _clean(x):
 
 def run_study(*, ndfs, runs, skipped, roughness, masking, seed, steps, resolution, threads, device="cpu",
               ref_kind="furnace", ref_arg=None, reference_image=None, target_rmse=None, out=".", log=None,
-              samplers=None, pending: list | None = None) -> dict:
+              samplers=None, pending: list | None = None, multiscatter: str = "none") -> dict:
     """Run every (ndf, sampler) of ``runs`` progressively over ``steps`` against the reference
     and return the report (what the JSON holds). ``pending``: see :func:`self_reference`."""
     results, references = [], {}
@@ -653,7 +669,7 @@ def run_study(*, ndfs, runs, skipped, roughness, masking, seed, steps, resolutio
         samplers = [s for n, s in runs if n == ndf]
         if not samplers:
             continue
-        kw = dict(masking=masking, seed=seed, spp=steps[-1], resolution=resolution)
+        kw = dict(masking=masking, seed=seed, spp=steps[-1], resolution=resolution, multiscatter=multiscatter)
         base = ladder_for(ndf, roughness, None, **kw)
         if ref_kind == "furnace":
             ref = furnace_reference(furnace_scene(base))
@@ -700,6 +716,7 @@ def run_study(*, ndfs, runs, skipped, roughness, masking, seed, steps, resolutio
         "roughness": list(roughness),
         "alpha": [r * r for r in roughness],
         "masking": masking,
+        "multiscatter": multiscatter,
         "seed": seed,
         "resolution": [w, h],
         "threads": threads,
@@ -725,6 +742,8 @@ def output_stem(report: dict, with_samplers: bool = False) -> str:
     if with_samplers:
         parts.append("+".join(report["samplers"]))
     parts.append(MASKINGS.get(report["masking"], report["masking"]))
+    if report.get("multiscatter", "none") != "none":
+        parts.append(f"ms-{report['multiscatter']}")
     kind = report["reference_kind"]
     if kind == "furnace":
         parts.append("furnace")

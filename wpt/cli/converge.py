@@ -67,6 +67,9 @@ def add_parser(subparsers, formatter_class) -> None:
     p.add_argument("--seed", type=int, metavar="S", default=0, help="Random seed of the measured renders.")
     p.add_argument("--masking", metavar="NAME", default="height-correlated",
                    help=f"Masking-shadowing function ({MASKING_NAMES_HELP}).")
+    p.add_argument("--multiscatter", metavar="MODE", default="none",
+                   help=f"Multiple scattering of the ladder's conductors ({', '.join(names.MULTISCATTER)}); with "
+                        "the furnace reference a compensated mode's exact reference is 1.")
     p.add_argument("--target-rmse", type=float, metavar="X", default=None,
                    help="RMSE whose time to reach is reported per sampler (default: per NDF, twice the final "
                         "RMSE of the sampler with the lowest final RMSE).")
@@ -101,6 +104,8 @@ def plan(args) -> dict:
     ref_kind, ref_arg = cv.parse_reference(args.reference)
     ndfs = parse_ndfs(args.ndf)
     sc.check_masking(args.masking)
+    for n in ndfs:
+        names.check_multiscatter(args.multiscatter, n, args.masking)
     samplers = _parse_list(args.sampler, "sampler")
     for s in samplers:
         names.check("sampler", s, names.SAMPLERS)
@@ -163,7 +168,7 @@ def run(args) -> int:
         seed=args.seed, steps=p["steps"], resolution=p["resolution"], threads=p["threads"], device=args.device,
         ref_kind=p["ref_kind"], ref_arg=p["ref_arg"], reference_image=p["reference_image"],
         target_rmse=args.target_rmse, out=p["out"], log=lambda msg: print(msg, file=sys.stderr, flush=True),
-        samplers=p["samplers"], pending=pending,
+        samplers=p["samplers"], pending=pending, multiscatter=args.multiscatter,
     )
     report["command"] = command_line(args)
     stem = cv.output_stem(report, p["explicit_samplers"])
@@ -184,6 +189,8 @@ def command_line(args) -> str:
     """The command that reproduces this run (every flag spelled out)."""
     parts = ["wpt", NAME, "--ndf", args.ndf, "--roughness", args.roughness, "--sampler", args.sampler,
              "--spp", args.spp, "--reference", str(args.reference), "--masking", args.masking, "--seed", str(args.seed)]
+    if args.multiscatter != "none":
+        parts += ["--multiscatter", args.multiscatter]
     if args.resolution is not None:
         parts += ["--resolution", args.resolution]
     if args.target_rmse is not None:

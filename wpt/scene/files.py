@@ -264,6 +264,8 @@ def _parse_ladder_table(data: dict, f: _File) -> dict:
         out["rows"] = f.wrap(check_rows, rows, where="ladder.rows")
     if "material" in out:
         f.wrap(check_ladder_material, out["material"], where="ladder.material")
+    if "multiscatter" in out:
+        f.wrap(names.check, "multiscatter mode", out["multiscatter"], names.MULTISCATTER, where="ladder.multiscatter")
     return out
 
 

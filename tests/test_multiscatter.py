@@ -298,7 +298,7 @@ def test_material_default_is_single_scattering():
 from test_cli import SCENES, TINY_ARGS, fake_render, files_in, run  # noqa: E402,F401 (fake_render: a fixture)
 
 
-def test_render_one_image_per_mode_and_a_sheet(tmp_path, capsys, fake_render):
+def test_render_one_image_per_mode_and_a_sheet(tmp_path, capsys, fake_render):  # noqa: F811 (the fixture)
     from wpt.io import images as image_io
 
     rc, out, _ = run(["render", "--multiscatter", "all", *TINY_ARGS, "--out", str(tmp_path)], capsys)
@@ -323,7 +323,7 @@ def test_render_one_image_per_mode_and_a_sheet(tmp_path, capsys, fake_render):
     (["--multiscatter", "random-walk", "--masking", "separable"], ("random-walk", "height-correlated")),
     (["--multiscatter", "turquin,"], ("empty name",)),
 ])
-def test_render_rejects_bad_modes(tmp_path, capsys, fake_render, argv, words):
+def test_render_rejects_bad_modes(tmp_path, capsys, fake_render, argv, words):  # noqa: F811 (the fixture)
     rc, out, err = run(["render", *argv, *TINY_ARGS, "--out", str(tmp_path / "o")], capsys)
     assert rc == 2 and not fake_render and not (tmp_path / "o").exists()
     line = err.strip().splitlines()[0]

@@ -322,6 +322,10 @@ GUARD_CASES: dict[str, list[Case]] = {
     "ggx-vndf-degenerate": [Case("wo = +z, u2 = 1: h = 0; the limit of the map, the horizon normal at phi = 2 pi u1",
                                  lambda: sample("ggx", Z, (0.25, 1.0), 0.3, "vndf"),
                                  (0.0, 1.0, 0.0), atol=1e-6)],
+    "ggx-any-degenerate": [Case("any-direction sampler, w = -z (straight below): no normal faces it, +z for every seed",
+                                lambda: __import__("test_random_walk").run(
+                                    "visible", "ggx", 0.5, np.tile((0.0, 0.0, -1.0), (16, 1)), precision="float32")[0],
+                                lambda v: bool(np.all(v == np.array(Z))))],
     # --- wpt/core/ndf/trowbridge_reitz.py
     "tr-d-grazing": [Case("cos^4 < 1e-16: D = 0", lambda: d("trowbridge_reitz", unit(1, 0, 1e-5)), 0.0)],
     "tr-d-cancel": [Case("alpha = 1e-4 at the pole: e = (a^2 - 1) + 1 may round below a^2 (in float32 it was "
@@ -422,6 +426,23 @@ GUARD_CASES: dict[str, list[Case]] = {
                                                                              1.0, "vndf"), is_unit)],
     "beckmann-vndf-azimuth": [Case("wo = +z (sin = 0): the azimuth defaults to (1, 0), no 0/0",
                                    lambda: sample("beckmann", Z, (0.3, 0.7), 0.5, "vndf"), is_unit)],
+    "beckmann-any-azimuth": [
+        Case("any-direction sampler, w = +z (sin = 0): the azimuth defaults to (1, 0); unit normals above the horizon",
+             lambda: __import__("test_random_walk").run(
+                 "visible", "beckmann", 0.5, np.tile(Z, (16, 1)), precision="float32")[0],
+             lambda v: all(is_unit(m) and m[2] > 0 for m in v))],
+    "beckmann-any-cot-max": [
+        Case("any-direction sampler, w = -z and 1e-9 from it (|cot| >= 2e9, clamped to 1e8): the horizon normals "
+             "facing +x, slope 1e8 alpha, unit in float32",
+             lambda: [__import__("test_random_walk").run("visible", "beckmann", 0.5, np.tile(w, (16, 1)),
+                                                         precision="float32")[0]
+                      for w in ((0.0, 0.0, -1.0), unit(1e-9, 0, -1))],
+             lambda vs: all(is_unit(m) and m[0] > 1 - 1e-6 and abs(m[2] - 2e-8) < 1e-12 for v in vs for m in v)),
+        Case("the same from above, 1e-9 from +z: the normal-incidence Gaussian (the same normals as at +z)",
+             lambda: [__import__("test_random_walk").run("visible", "beckmann", 0.5, np.tile(w, (16, 1)),
+                                                         precision="float32")[0]
+                      for w in (Z, unit(1e-9, 0, 1))],
+             lambda vs: np.allclose(vs[0], vs[1], atol=1e-6))],
     # --- wpt/core/ndf/phong.py
     "phong-alpha": [Case("alpha = 0 is alpha = 1e-4", lambda: d("phong", Z, 0.0), lambda v: v == d("phong", Z, 1e-4)),
                     Case("alpha = 2 is alpha = 1: D = 1/pi", lambda: d("phong", Z, 2.0), f32(1 / math.pi))],
@@ -534,6 +555,40 @@ GUARD_CASES: dict[str, list[Case]] = {
                              lambda r: len(r[0]) > 0 and all(
                                  failed(bsdf_sample(brdf("conductor", alpha=1.0, sampler="vndf"), tuple(wo), tuple(u)))
                                  for wo, u in zip(r[0][:8], r[1][:8])))],
+    # --- wpt/core/bsdf/random_walk.py (through the test kernel of tests/test_random_walk.py)
+    "walk-phase-area": [Case("a ray in the horizon (Lambda = LAMBDA_MAX, A = Lambda wr.z = 0): phase function 0",
+                             lambda: __import__("test_random_walk").run(
+                                 "phase", "ggx", 0.5, (1.0, 0.0, 0.0), Z, precision="float32")[1][0],
+                             (0.0, 0.0, 0.0))],
+    "walk-nee-horizon": [Case("a ray in the horizon: next-event term 0 (no area to divide by)",
+                              lambda: __import__("test_random_walk").run(
+                                  "next_event", "ggx", 0.5, (1.0, 0.0, 0.0), Z, h=0.5, precision="float32")[1][0],
+                              (0.0, 0.0, 0.0))],
+    "walk-nee-series": [Case("upward ray from c = 1 - 2^-13 (|y| = 7e-5): the series of (c^L - c^Li)/(Li - L), "
+                             "float32 within 1e-6 of float64 (the difference would lose ~4 digits)",
+                             lambda: [__import__("test_random_walk").run(
+                                 "next_event", "ggx", 0.6, unit(0.9539, 0, 0.3), unit(-0.1817, 0.3970, 0.9),
+                                 h=1 - 2.0**-13, precision=p)[1][0, 0] for p in ("float32", "float64")],
+                             lambda v: v[1] > 0 and abs(v[0] - v[1]) <= 1e-6 * v[1])],
+    "walk-sample-domain": [
+        Case("Phong (no any-direction sampler): a failed walk of order 0",
+             lambda: __import__("test_random_walk").run("sample", "phong", 0.5, unit(0.6, 0, 0.8), precision="float32"),
+             lambda r: bool(np.all(r[0] == 0) and np.all(r[1] == 0) and r[2][0] == 0)),
+        Case("wo on the horizon: a failed walk of order 0",
+             lambda: __import__("test_random_walk").run("sample", "ggx", 0.5, (1.0, 0.0, 0.0), precision="float32"),
+             lambda r: bool(np.all(r[0] == 0) and np.all(r[1] == 0) and r[2][0] == 0))],
+    "walk-sample-nan": [Case("wo = (NaN, 0, 0.5): the first bounce's direction is NaN, a failed walk of order 1",
+                             lambda: [__import__("test_random_walk").run("sample", n, 0.5, (math.nan, 0.0, 0.5),
+                                                                         precision="float32")
+                                      for n in ("ggx", "beckmann")],
+                             lambda rs: all(np.all(r[0] == 0) and np.all(r[1] == 0) and r[2][0] == 1 for r in rs))],
+    "walk-eval-domain": [
+        Case("Phong, wi below the horizon, max_order 0: eval 0",
+             lambda: [__import__("test_random_walk").run("eval", name, 0.5, unit(0.6, 0, 0.8), wi, max_order=k,
+                                                         precision="float32")[1]
+                      for name, wi, k in (("phong", unit(0, 0.6, 0.8), 16), ("ggx", (0.0, 0.6, -0.8), 16),
+                                          ("ggx", unit(0, 0.6, 0.8), 0))],
+             lambda rs: all(np.all(r == 0) for r in rs))],
     "coat-albedo-mu0": [Case("E_s at the first node uses mu = 1e-4 (eval is 0 at mu = 0): E_s[0] > 0",
                              lambda: wpt.core.bsdf.plastic.coat_albedo("ggx", 0.1, "height-correlated", "vndf", 1.5)[0],
                              lambda v: 0.0 < v <= 1.0)],

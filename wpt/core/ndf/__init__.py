@@ -27,7 +27,10 @@ from wpt.core import tables
 @dataclass(frozen=True)
 class Ndf:
     """The Warp functions of one NDF. ``sample_vndf``/``pdf_vndf`` are None where the NDF has no
-    visible-normal sampler (then ``dcos`` is its default); ``table_row`` is None for closed forms."""
+    visible-normal sampler (then ``dcos`` is its default); ``sample_visible_any`` (visible normals
+    for an incident direction on either side of the horizon, ``(w, state, alpha, tab, row) ->
+    (wm, state)`` drawing from a ``wp.rand_init`` stream; the random walk's) is None where the NDF
+    has none; ``table_row`` is None for closed forms."""
 
     name: str
     title: str
@@ -37,6 +40,7 @@ class Ndf:
     pdf_dcos: Any
     sample_vndf: Any = None
     pdf_vndf: Any = None
+    sample_visible_any: Any = None
     table_row: Any = None  # alpha -> float64 row of wpt.core.tables (Lambda / normalization / CDF)
 
     @property
@@ -49,7 +53,8 @@ def _bundle(name: str, entry: names.NdfName) -> Ndf:
     mod = importlib.import_module(entry.module)
     return Ndf(name=name, title=entry.title, d=mod.d, smith_lambda=mod.smith_lambda, sample_dcos=mod.sample_dcos,
                pdf_dcos=mod.pdf_dcos, sample_vndf=getattr(mod, "sample_vndf", None),
-               pdf_vndf=getattr(mod, "pdf_vndf", None), table_row=getattr(mod, "table_row", None))
+               pdf_vndf=getattr(mod, "pdf_vndf", None), sample_visible_any=getattr(mod, "sample_visible_any", None),
+               table_row=getattr(mod, "table_row", None))
 
 
 #: The NDFs' Warp functions, in the order of :data:`wpt.names.NDFS` (the kernels' dispatch ids).

@@ -32,6 +32,15 @@ Samplers:
   (``wpt.core.shading.erfinv_``). Normal incidence (sin(theta) < 1e-5) uses the exact 2D Gaussian
   r = sqrt(-ln(1 - u1)). Deviation: x and y are kept within +-erfinv(1 - 5 2^-24) ~ 3.62, which
   drops visible slopes of relative mass < 1e-6.
+- ``sample_visible_any``: visible normals for an incident direction on either side of the horizon
+  (the random walk's phase function, :mod:`wpt.core.bsdf.random_walk`), drawing from a stream of
+  random numbers: the stretched slope x has density proportional to (c - x)+ exp(-x^2), c =
+  cot(theta) of any sign (Heitz et al. 2016 invert its CDF by bracketed Newton steps on erf(x),
+  to a tolerance of 1e-5); here it is drawn by rejection, exact, with no CDF at all (no erf, no
+  cancellation in the CDF's lower tail where c < 0): for c >= -1/sqrt(2) the proposal is
+  (max(c, 0) + |x|) exp(-x^2) (a Gaussian mixed with +-sqrt(-ln u)), for c < -1/sqrt(2) t = c - x
+  is proposed from t exp(-2 |c| t) (a Gamma(2) law; t exp(-t^2 - 2|c| t) is the target); every
+  branch accepts at least 34% of its proposals. y = N(0, 1/2), rotate, unstretch.
 """
 
 import functools
@@ -372,6 +381,87 @@ def sample_vndf(wo: Any, u1: Any, u2: Any, alpha: Any, tab: wp.array2d(dtype=Any
     tx = (cos_phi * sx - sin_phi * sy) * a
     ty = (sin_phi * sx + cos_phi * sy) * a
     return wp.normalize(type(wo)(-tx, -ty, one))
+
+
+#: The stretched cot(theta) below which :func:`_visible_slope_any` proposes t = c - x from the
+#: Gamma(2, 2|c|) law (the two proposals accept equally often, 34%, at c = -1/sqrt(2)).
+BV_GAMMA_C = -1.0 / math.sqrt(2.0)
+#: |cot(theta)| of the stretched direction is clamped here: beyond, the visible slopes of a
+#: direction from above are the normal-incidence Gaussian to 1e-8, from below they lie within
+#: 1e-8 of cot (and slopes of 1e8 alpha keep the unnormalized normal finite in float32)
+BV_COT_MAX = 1.0e8
+#: Rejection tries of the slope sampler (at >= 34% acceptance for every c, 64 rejections in a
+#: row have a probability below 1e-11)
+BV_TRIES = 64
+
+
+@wp.func
+def _uniform_open(state: wp.uint32, like: Any):
+    """A uniform number in (0, 1] (1 - randf: log() of it is finite), and the stream."""
+    u = type(like)(1.0) - type(like)(wp.randf(state))
+    return u, state
+
+
+@wp.func
+def _visible_slope_any(c: Any, state: wp.uint32):
+    """A stretched visible slope x, density proportional to (c - x)+ exp(-x^2) for c =
+    cot(theta) of either sign, by rejection (see the module docstring): (x, state)."""
+    zero = type(c)(0.0)
+    one = type(c)(1.0)
+    cp = wp.max(c, zero)
+    p_gauss = cp * type(c)(1.0 / SQRT_PI_INV) / (cp * type(c)(1.0 / SQRT_PI_INV) + one)
+    x = wp.min(c, zero)
+    for _try in range(BV_TRIES):
+        accept = False
+        if c < type(c)(BV_GAMMA_C):
+            # t = c - x > 0 has density t exp(-t^2 - 2 b t), b = -c: Gamma(2, 2b) proposals,
+            # acceptance exp(-t^2)
+            v1, state = _uniform_open(state, c)
+            v2, state = _uniform_open(state, c)
+            t = wp.log(v1 * v2) / (type(c)(2.0) * c)
+            x = c - t
+            accept = type(c)(wp.randf(state)) < wp.exp(-t * t)
+        else:
+            # (cp + |x|) exp(-x^2): a Gaussian of variance 1/2 (mass cp sqrt(pi)) or +-sqrt(-ln u)
+            # (|x| exp(-x^2), mass 1; only its negative half when c < 0, where x < c < 0)
+            if type(c)(wp.randf(state)) < p_gauss:
+                x = type(c)(wp.randn(state)) * type(c)(math.sqrt(0.5))
+            else:
+                v, state = _uniform_open(state, c)
+                x = wp.sqrt(-wp.log(v))
+                if c < zero or wp.randf(state) < wp.float32(0.5):
+                    x = -x
+            accept = type(c)(wp.randf(state)) * (cp + wp.abs(x)) < c - x
+        if accept:
+            break
+    # (BV_TRIES rejections in a row, probability < 1e-11, return the last proposal)
+    return x, state
+
+
+@wp.func
+def sample_visible_any(w: Any, state: wp.uint32, alpha: Any, tab: wp.array2d(dtype=Any), row: int):
+    """Visible normals for any incident direction ``w`` (w.z of either sign), drawing from the
+    stream ``state``: (wm, state). Stretch to alpha = 1, an exact slope by rejection
+    (:func:`_visible_slope_any`), y ~ N(0, 1/2), rotate into w's azimuth, unstretch."""
+    zero = type(alpha)(0.0)
+    one = type(alpha)(1.0)
+    a = clamp_alpha(alpha)
+    ws = wp.normalize(type(w)(a * w[0], a * w[1], w[2]))
+    sin_t = wp.sqrt(sin2_theta(ws))
+    cos_phi = one
+    sin_phi = zero
+    if sin_t > zero:  # guard: beckmann-any-azimuth
+        cos_phi = ws[0] / sin_t
+        sin_phi = ws[1] / sin_t
+    cot_max = type(alpha)(BV_COT_MAX)
+    c = wp.where(ws[2] < zero, -cot_max, cot_max)
+    if sin_t * cot_max > wp.abs(ws[2]):  # guard: beckmann-any-cot-max (|cot| > 1e8, the poles too: clamped)
+        c = ws[2] / sin_t
+    sx, state = _visible_slope_any(c, state)
+    sy = type(alpha)(wp.randn(state)) * type(alpha)(math.sqrt(0.5))
+    tx = (cos_phi * sx - sin_phi * sy) * a
+    ty = (sin_phi * sx + cos_phi * sy) * a
+    return wp.normalize(type(w)(-tx, -ty, one)), state
 
 
 pdf_dcos = make_pdf_dcos(d)

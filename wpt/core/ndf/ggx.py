@@ -15,6 +15,13 @@ Samplers:
 - ``vndf``: visible normals with spherical caps (Dupuy & Benyoub 2023): in the stretched frame
   draw c uniformly on the cap z in (-wo_s.z, 1], h = c + wo_s, unstretch. The pdf is
   G1(wo) max(0, wo.wm) D(wm) / cos(theta_o) (Heitz 2018), shared with Heitz 2018's sampler.
+- ``sample_visible_any``: the same caps for an incident direction on either side of the horizon
+  (the random walk's phase function, :mod:`wpt.core.bsdf.random_walk`). Dupuy & Benyoub's map
+  h = c + w_s, c uniform on the cap z in (-w_s.z, 1], gives h.z > 0 and a density proportional
+  to max(0, w_s.h) for any w_s (reflecting w_s about h/|h| is a measure-preserving map of c with
+  Jacobian 4 w_s.h); the cap is not flipped below the horizon. Density
+  max(0, w.wm) D(wm) / ((1 + Lambda(w)) w.z), Lambda(w) = -1 - Lambda(-w) for w.z < 0
+  (Heitz et al. 2016).
 """
 
 from typing import Any
@@ -84,6 +91,35 @@ def sample_vndf(wo: Any, u1: Any, u2: Any, alpha: Any, tab: wp.array2d(dtype=Any
         wm = type(wo)(a * h[0], a * h[1], h[2])
         l2 = wp.dot(wm, wm)
     return wm / wp.sqrt(l2)
+
+
+@wp.func
+def sample_visible_any(w: Any, state: wp.uint32, alpha: Any, tab: wp.array2d(dtype=Any), row: int):
+    """Visible normals for any incident direction ``w`` (w.z of either sign), drawing two numbers
+    from the stream ``state``: (wm, state). Spherical caps (Dupuy & Benyoub 2023), unflipped."""
+    zero = type(alpha)(0.0)
+    one = type(alpha)(1.0)
+    a = clamp_alpha(alpha)
+    ws = wp.normalize(type(w)(a * w[0], a * w[1], w[2]))
+    u1 = type(alpha)(wp.randf(state))
+    u2 = type(alpha)(wp.randf(state))
+    # 1 + ws.z, as (x^2 + y^2)/(1 - z) below the horizon: from nearly straight below it is tiny and
+    # would cancel. With c on the cap, 1 - c.z = u2 (1 + ws.z) and h.z = (1 - u2)(1 + ws.z) exactly
+    # (no cancellation in c.z + ws.z either)
+    opz = one + ws[2]
+    if ws[2] < zero:
+        opz = sin2_theta(ws) / (one - ws[2])
+    q = u2 * opz
+    sin_t = wp.sqrt(q * (type(alpha)(2.0) - q))
+    phi = type(alpha)(2.0 * PI) * u1
+    h = type(w)(sin_t * wp.cos(phi) + ws[0], sin_t * wp.sin(phi) + ws[1], (one - u2) * opz)
+    wm = type(w)(a * h[0], a * h[1], h[2])
+    l2 = wp.dot(wm, wm)
+    if l2 <= zero:  # guard: ggx-any-degenerate
+        # w = -z: no normal of the upper hemisphere faces it (projected area 0); the walk never asks,
+        # since a ray straight up escapes
+        return type(w)(zero, zero, one), state
+    return wm / wp.sqrt(l2), state
 
 
 pdf_dcos = make_pdf_dcos(d)

@@ -10,9 +10,10 @@ the peak, because (alpha^2 - 1) cos^2 + 1 cancels; the tan form does not. This m
 evaluates the ellipsoid form in float64, with cos^2 = 1 - sin^2 and sin^2 from x^2 + y^2, which
 keeps the float32 renderer as accurate as the tan form.
 
-Smith Lambda and visible-normal sampling are GGX's (same function, same masking). The ``dcos``
-sampler is written in Karis 2013's form, cos^2(theta_h) = (1 - u1) / (1 + (alpha^2 - 1) u1),
-which is Walter's tan^2 = alpha^2 u1/(1 - u1) rearranged.
+Smith Lambda and visible-normal sampling (``sample_vndf``, and ``sample_visible_any`` for any
+incident direction) are GGX's (same function, same masking). The ``dcos`` sampler is written in
+Karis 2013's form, cos^2(theta_h) = (1 - u1) / (1 + (alpha^2 - 1) u1), which is Walter's tan^2 =
+alpha^2 u1/(1 - u1) rearranged.
 """
 
 from typing import Any
@@ -20,7 +21,7 @@ from typing import Any
 import warp as wp
 
 from wpt.core.ndf._common import clamp_alpha, from_spherical, make_pdf_dcos, make_pdf_vndf
-from wpt.core.ndf.ggx import sample_vndf, smith_lambda  # noqa: F401 (sample_vndf: the registry reads it from here)
+from wpt.core.ndf.ggx import sample_visible_any, sample_vndf, smith_lambda  # noqa: F401 (the registry reads them here)
 from wpt.core.shading import ONE_MINUS_EPS, PI, sin2_theta
 
 

@@ -46,7 +46,7 @@ f_hat cos_i L_e / p_light has the expectation f cos_i L_e / p_light when f_hat i
 independently of the light sample with E[f_hat | wo, wi] = f (its own ``seed``). MIS weights must
 not use f_hat's randomness nor the walk's unknown pdf; any deterministic pdf used by both the
 light and the BSDF strategy keeps the weights summing to 1 for every direction, hence the
-combination unbiased (the reference, §10.2).
+combination unbiased (the project's microfacet reference, §10.2).
 
 **MAX_ORDER.** Walks longer than ``max_order`` bounces are cut (weight 0), biasing the BRDF low
 by the fraction of such walks, largest for the roughest lobe (alpha = 1, F = 1). Measured in

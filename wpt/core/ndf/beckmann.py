@@ -35,8 +35,9 @@ Samplers:
 - ``sample_visible_any``: visible normals for an incident direction on either side of the horizon
   (the random walk's phase function, :mod:`wpt.core.bsdf.random_walk`), drawing from a stream of
   random numbers: the stretched slope x has density proportional to (c - x)+ exp(-x^2), c =
-  cot(theta) of any sign (Heitz et al. 2016 invert its CDF by bracketed Newton steps on erf(x),
-  to a tolerance of 1e-5); here it is drawn by rejection, exact, with no CDF at all (no erf, no
+  cot(theta) of any sign (the reference code of Heitz et al. 2016 inverts its CDF by bracketed
+  Newton steps on erf(x), stopping at a CDF error of 1e-5); here it is drawn by rejection, exact
+  up to the 2^-24 steps of ``wp.randf`` and the clamp |c| <= 1e8, with no CDF at all (no erf, no
   cancellation in the CDF's lower tail where c < 0): for c >= -1/sqrt(2) the proposal is
   (max(c, 0) + |x|) exp(-x^2) (a Gaussian mixed with +-sqrt(-ln u)), for c < -1/sqrt(2) t = c - x
   is proposed from t exp(-2 |c| t) (a Gamma(2) law; t exp(-t^2 - 2|c| t) is the target); every

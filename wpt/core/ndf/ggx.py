@@ -17,9 +17,9 @@ Samplers:
   G1(wo) max(0, wo.wm) D(wm) / cos(theta_o) (Heitz 2018), shared with Heitz 2018's sampler.
 - ``sample_visible_any``: the same caps for an incident direction on either side of the horizon
   (the random walk's phase function, :mod:`wpt.core.bsdf.random_walk`). Dupuy & Benyoub's map
-  h = c + w_s, c uniform on the cap z in (-w_s.z, 1], gives h.z > 0 and a density proportional
-  to max(0, w_s.h) for any w_s (reflecting w_s about h/|h| is a measure-preserving map of c with
-  Jacobian 4 w_s.h); the cap is not flipped below the horizon. Density
+  h = c + w_s, c uniform on the cap z in (-w_s.z, 1], gives h.z > 0 and, since c is the mirror
+  image of w_s about m = h/|h| (dw_c = 4 (w_s.m) dw_m), m a density proportional to max(0, w_s.m)
+  on the upper hemisphere for any w_s: the cap is not flipped below the horizon. Density
   max(0, w.wm) D(wm) / ((1 + Lambda(w)) w.z), Lambda(w) = -1 - Lambda(-w) for w.z < 0
   (Heitz et al. 2016).
 """

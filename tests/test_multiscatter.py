@@ -50,22 +50,34 @@ TABLE_CASES = ([(n, "height-correlated", r) for n in NDFS for r in (0.04, 0.3, 1
 
 
 @pytest.mark.parametrize("ndf, masking, r", TABLE_CASES)
-def test_interpolated_albedo_is_within_4e_4_of_quadrature(ndf, masking, r):
-    # The module's claim: linear interpolation on the alpha-adapted nodes stays within 4e-4 of
-    # direct quadrature off the nodes (measured worst 3.6e-4, GGX hc at small roughness; the
-    # issue asks < 1e-3). Midpoints of every second cell, where linear interpolation errs most.
+def test_interpolated_albedo_is_within_3e_4_of_quadrature(ndf, masking, r):
+    # The module's claim: linear interpolation on the alpha-adapted nodes stays within 3e-4 of
+    # direct quadrature off the nodes (measured worst 2.3e-4; the issue asks < 1e-3). Midpoints
+    # of every second cell, where linear interpolation errs most.
     mu, e = ms.lobe_albedo_table(ndf, r * r, masking)
     mid = 0.5 * (mu[1:] + mu[:-1])[::2]
     exact = albedo.lobe_albedo(ndf, r * r, masking, mid)
     err = np.abs(np.interp(mid, mu, e) - exact)
-    assert err.max() < 4e-4, f"{ndf}/{masking} r={r}: worst {err.max():.2e} at mu={mid[np.argmax(err)]:.4f}"
+    assert err.max() < 3e-4, f"{ndf}/{masking} r={r}: worst {err.max():.2e} at mu={mid[np.argmax(err)]:.4f}"
 
 
-def test_table_nodes_rise_and_span_the_hemisphere():
+def test_table_nodes_rise_span_the_hemisphere_and_follow_their_formula():
     for alpha in (1e-3, 0.0016, 0.09, 0.5, 1.0):
         mu = ms.albedo_nodes(alpha)
-        assert len(mu) == tables.N_MS and mu[0] == albedo.MU[0] and mu[-1] == 1.0
+        assert len(mu) == tables.N_MS and mu[0] == 0.0 and mu[-1] == 1.0
         assert np.all(np.diff(mu) > 0)
+        c = ms.node_scale(alpha)
+        np.testing.assert_allclose(np.sqrt((1 + c) * mu / (mu + c)), np.linspace(0, 1, tables.N_MS), atol=1e-12)
+
+
+@pytest.mark.parametrize("ndf", NDFS)
+def test_no_lobe_albedo_is_below_1_minus_ln_2(ndf):
+    # Turquin divides by E without a guard: E >= 1 - ln 2 = 0.307 (GGX at alpha = 1, mu = 1 is
+    # the minimum: E falls with alpha, and rises towards grazing at alpha = 1)
+    for masking in names.MASKINGS:
+        for alpha in (1e-3, 0.25, 0.6, 1.0):
+            e = ms.lobe_albedo_table(ndf, alpha, masking)[1]
+            assert e.min() >= 1 - np.log(2) - 1e-6, (masking, alpha, e.min())
 
 
 def test_kernel_reads_the_table_as_numpy_interpolates():
@@ -74,7 +86,7 @@ def test_kernel_reads_the_table_as_numpy_interpolates():
     alpha = 0.36
     b_t, b_n = make("turquin", alpha=alpha), make("none", alpha=alpha)
     mu_nodes, e = ms.lobe_albedo_table("ggx", alpha, "height-correlated")
-    mu = np.array([1e-5, 1e-4, 0.003, 0.05, 0.2, 0.5, 0.77, 0.999, 1.0])
+    mu = np.array([1e-7, 1e-5, 1e-4, 0.003, 0.05, 0.2, 0.5, 0.77, 0.999, 1.0])
     wo = along(mu)
     wi = wo * np.array([-1, -1, 1])  # the mirror direction: the lobe is non-zero there
     scale = b_t.eval(wo, wi)[:, 0] / b_n.eval(wo, wi)[:, 0]
@@ -107,7 +119,7 @@ def _kc_lobe_albedo(ndf, alpha, masking, mu_o):
     eval), by 2-point Gauss-Legendre on every cell of the table's nodes: f_ms cos_i is a cubic
     in mu_i there (E linear times mu_i), so the rule is exact; f_ms does not depend on phi_i."""
     kc, none = make("kulla-conty", ndf, alpha, masking=masking), make("none", ndf, alpha, masking=masking)
-    nodes = np.concatenate([[0.0], ms.albedo_nodes(alpha)[1:]])
+    nodes = ms.albedo_nodes(alpha)
     mid, half = 0.5 * (nodes[1:] + nodes[:-1]), 0.5 * np.diff(nodes)
     x = np.concatenate([mid - half / np.sqrt(3), mid + half / np.sqrt(3)])
     w = np.concatenate([half, half])
@@ -125,7 +137,7 @@ def _kc_lobe_albedo(ndf, alpha, masking, mu_o):
 def test_compensated_albedo_is_one(ndf, masking, alpha):
     # E_ss (quadrature of the renderer's lobe) times Turquin's scale, and E_ss plus the quadrature
     # of Kulla-Conty's lobe: both 1 within 1e-3 (what is left is the table's interpolation error,
-    # < 4e-4, at mu_o off the nodes)
+    # < 3e-4, at mu_o off the nodes)
     e_ss = _single_scattering(ndf, alpha, masking)
     wo = along(MUS)
     wi = wo * np.array([-1, -1, 1])
@@ -217,7 +229,7 @@ def test_delta_conductor_ignores_the_mode():
 # --- render: the white furnace -----------------------------------------------------------------
 
 FURNACE_ALPHAS = (0.25, 0.5, 1.0)
-FURNACE_MODES = ("none", *COMPENSATED)
+FURNACE_MODES = ("none", *COMPENSATED, "random-walk")
 
 
 @functools.cache
@@ -253,7 +265,8 @@ def _sphere_pixels(camera):
 
 @pytest.mark.parametrize("alpha", FURNACE_ALPHAS)
 def test_white_furnace_render(alpha):
-    # Every compensated sphere equals the environment (1) within 0.5% (mean over the sphere);
+    # Every compensated sphere (the random walk's too) equals the environment (1) within 0.5%
+    # (mean over the sphere);
     # `none` equals the mean of the tabulated E(mu_o) over the same pixels within 0.5%: a convex
     # sphere sends each reflected ray to the environment, so a pixel is E(mu_o) there. The mean
     # holds ~2500 pixels x 32 spp: its standard error is ~0.1%.
@@ -273,7 +286,8 @@ def test_white_furnace_render(alpha):
 
 # --- the default mode compiles nothing of it ---------------------------------------------------
 
-MS_MARKERS = {"turquin": "turquin_scale(wo, tab, m)", "kulla-conty": "kc_eval(wo, wi, tab, m)"}
+MS_MARKERS = {"turquin": "turquin_scale(eo, tab, m, f)", "kulla-conty": "kc_eval(eo, wi, tab, m)",
+              "random-walk": "sample_walk(wo, lo, ids, par, m, tab, seed)"}
 
 
 def test_single_scattering_kernel_has_no_multiscatter_code():

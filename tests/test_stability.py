@@ -23,6 +23,7 @@ import pytest
 import warp as wp
 
 import wpt.bsdf
+import wpt.core.bsdf.multiscatter
 import wpt.core.bsdf.plastic
 import wpt.core.ndf
 import wpt.names
@@ -85,6 +86,21 @@ def brdf(kind, name="ggx", alpha=0.25, sampler=None, fresnel="conductor", base=(
          masking="height-correlated", precision="float32"):
     kw = {} if kind == "diffuse" else dict(ndf=name, alpha=alpha, sampler=sampler, fresnel=fresnel, masking=masking)
     return wpt.bsdf.make(kind, base=base, coat_ior=coat_ior, precision=precision, **kw)
+
+
+@functools.lru_cache(maxsize=None)
+def _ms_brdf(mode, alpha=0.5, sampler=None, fresnel="conductor", eta=wpt.names.CONDUCTORS["gold"][0],
+             k=wpt.names.CONDUCTORS["gold"][1]):
+    return wpt.bsdf.make("conductor", alpha=alpha, sampler=sampler, fresnel=fresnel, eta=eta, k=k, multiscatter=mode)
+
+
+def _turquin_scale_at(mu_o: float) -> float:
+    """Turquin's scale 1/E(mu_o) (F = 1, GGX alpha = 0.36) at a wo with z = mu_o: eval over the
+    single-scattering eval at the mirror direction."""
+    wo = (0.0, 0.0, mu_o) if mu_o >= 1 else (math.sqrt(1 - mu_o * mu_o), 0.0, mu_o)
+    wi = (-wo[0], 0.0, wo[2])
+    t = bsdf_eval(_ms_brdf("turquin", alpha=0.36, fresnel="one"), wo, wi)[0]
+    return float(t / bsdf_eval(brdf("conductor", alpha=0.36, fresnel="one"), wo, wi)[0])
 
 
 def bsdf_eval(b, wo, wi):
@@ -555,6 +571,31 @@ GUARD_CASES: dict[str, list[Case]] = {
                              lambda r: len(r[0]) > 0 and all(
                                  failed(bsdf_sample(brdf("conductor", alpha=1.0, sampler="vndf"), tuple(wo), tuple(u)))
                                  for wo, u in zip(r[0][:8], r[1][:8])))],
+    # --- wpt/core/bsdf/multiscatter.py and the conductor's modes
+    "ms-albedo-clip": [Case("alpha = 1e-3, where E = 1 - 5e-7 and quadrature rounding could pass 1: E in [0, 1]",
+                            lambda: wpt.core.bsdf.multiscatter._lobe_albedo_f1("beckmann", 1e-3, "height-correlated"),
+                            lambda e: bool(np.all(np.isfinite(e)) and np.all((e >= 0) & (e <= 1))))],
+    "ms-albedo-clamp": [Case("Turquin at mu_o = 1.0000001 (non-unit wo) evaluates E(1)",
+                             lambda: _turquin_scale_at(f32(1.0000001)),
+                             lambda v: np.isfinite(v) and np.isclose(v, _turquin_scale_at(1.0), rtol=1e-6))],
+    "ms-albedo-pos": [Case("mu_o = 1.0000001: (mu - m0)/(m1 - m0) > 1 clamped to the last node, E(1)",
+                           lambda: _turquin_scale_at(f32(1.0000001)),
+                           lambda v: np.isclose(v, 1.0 / wpt.core.bsdf.multiscatter.lobe_albedo_table(
+                               "ggx", 0.36, "height-correlated")[1][-1], rtol=1e-5))],
+    "ms-kc-den": [Case("E_avg = 1 (no loss): the normalization is 1e7 / pi, finite",
+                       lambda: wpt.core.bsdf.multiscatter.kc_normalization(1.0),
+                       lambda v: np.isfinite(v) and v == 1.0 / (math.pi * 1e-7))],
+    "ms-kc-prob-den": [Case("eta = 1, k = 0 (F = 0 everywhere): 0/1e-6, finite samples of weight ~0",
+                            lambda: [bsdf_sample(_ms_brdf("kulla-conty", eta=(1, 1, 1), k=(0, 0, 0)),
+                                                 unit(0.6, 0, 0.8), (u, 0.3)) for u in (0.05, 0.5, 0.95)],
+                            lambda ss: all((valid_sample(s) and np.all(s[1] < 1e-30)) or failed(s) for s in ss))],
+    "sample-kc-u": [Case("u0 = 1 - 2^-24 above the cosine branch: (u0 - p)/(1 - p) kept below 1",
+                         lambda: [bsdf_sample(_ms_brdf("kulla-conty", alpha=a), unit(0.6, 0, 0.8), (BELOW_ONE, 0.5))
+                                  for a in (0.3, 0.6, 1.0)],
+                         lambda ss: all(valid_sample(s) or failed(s) for s in ss))],
+    "sample-ms-below": [Case("Kulla-Conty, a dcos normal that reflects below the horizon: a failed sample",
+                             lambda: bsdf_sample(_ms_brdf("kulla-conty", alpha=1.0, sampler="dcos", fresnel="one"),
+                                                 unit(0.6, 0, 0.8), (BELOW_ONE, 0.5)), failed)],
     # --- wpt/core/bsdf/random_walk.py (through the test kernel of tests/test_random_walk.py)
     "walk-phase-area": [Case("a ray in the horizon (Lambda = LAMBDA_MAX, A = Lambda wr.z = 0): phase function 0",
                              lambda: __import__("test_random_walk").run(

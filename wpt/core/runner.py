@@ -25,7 +25,7 @@ from wpt.core.ndf import NDFS, REGISTRY, table_row
 from wpt.errors import WptError
 from wpt.names import MULTISCATTER, SAMPLERS
 
-_FNS = make_bsdf([REGISTRY[n] for n in NDFS], multiscatter=tuple(m for m in MULTISCATTER if m != "random-walk"))
+_FNS = make_bsdf([REGISTRY[n] for n in NDFS], multiscatter=MULTISCATTER)
 _ndf_d, _ndf_lambda, _ndf_sample, _ndf_pdf = _FNS.lobe.d, _FNS.lobe.smith_lambda, _FNS.lobe.sample_wm, _FNS.lobe.pdf_wm
 
 wp.set_module_options({"enable_backward": False})

@@ -20,6 +20,7 @@ import warp as wp
 from wpt.core.bsdf import multiscatter as ms
 from wpt.core.bsdf.material import (
     MS_KULLA_CONTY,
+    MS_NONE,
     MS_RANDOM_WALK,
     MS_TURQUIN,
     P_ALPHA,
@@ -44,24 +45,46 @@ def make(lobe, multiscatter=("none",)) -> KindFunctions:
         walk = random_walk.make_walk(lobe, lobe.ndfs)
     max_order = 0 if walk is None else random_walk.MAX_ORDER
 
+    compensated = turquin or kulla_conty
+
+    @wp.func
+    def hemisphere(ids: wp.array(dtype=MaterialIds), m: int):
+        return ids[m].sampler == SAMPLER_COSINE or ids[m].sampler == SAMPLER_UNIFORM
+
+    @wp.func
+    def compensate(f: Any, pdf: Any, eo: Any, wi: Any, ids: wp.array(dtype=MaterialIds), m: int,
+                   tab: wp.array2d(dtype=Any)):
+        """The lobe's (f cos_i, pdf) with Turquin's scale or Kulla-Conty's lobe and mixture pdf;
+        eo = E(mu_o)."""
+        mode = ids[m].multiscatter
+        if wp.static(turquin):
+            if mode == MS_TURQUIN:
+                f = wp.cw_mul(f, ms.turquin_scale(eo, tab, m, f))
+        if wp.static(kulla_conty):
+            if mode == MS_KULLA_CONTY:
+                f = f + ms.kc_eval(eo, wi, tab, m)
+                if not hemisphere(ids, m):
+                    p = ms.kc_probability(eo, tab, m)
+                    pdf = (type(p)(1.0) - p) * pdf + p * cosine_hemisphere_pdf(wi)
+        return f, pdf
+
+    @wp.func
+    def uses_table(ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any), m: int):
+        """A rough material whose mode reads the albedo table."""
+        return ids[m].multiscatter != MS_NONE and par[m, P_ALPHA] >= type(par[m, P_ALPHA])(DELTA_ALPHA)
+
     @wp.func
     def eval_pdf(wo: Any, wi: Any, lo: Any, ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any), m: int,
                  tab: wp.array2d(dtype=Any), seed: int):
         f, pdf = lobe.eval_pdf(ids[m].fresnel, wo, wi, lo, ids, par, m, tab)
-        if wp.static(turquin):
-            if ids[m].multiscatter == MS_TURQUIN and par[m, P_ALPHA] >= type(lo)(DELTA_ALPHA):
-                f = wp.cw_mul(f, ms.turquin_scale(wo, tab, m))
-        if wp.static(kulla_conty):
-            if ids[m].multiscatter == MS_KULLA_CONTY and par[m, P_ALPHA] >= type(lo)(DELTA_ALPHA):
-                f = f + ms.kc_eval(wo, wi, tab, m)
-                sampler = ids[m].sampler
-                if sampler != SAMPLER_COSINE and sampler != SAMPLER_UNIFORM:
-                    p = ms.kc_probability(wo, tab, m)
-                    pdf = (type(p)(1.0) - p) * pdf + p * cosine_hemisphere_pdf(wi)
-        if wp.static(walk is not None):
-            if ids[m].multiscatter == MS_RANDOM_WALK and par[m, P_ALPHA] >= type(lo)(DELTA_ALPHA):
-                f = wp.static(walk.eval)(wo, wi, lo, seed, max_order, ids, par, m, tab)
-                pdf = ms.approximate_pdf(wo, wi, pdf, tab, m)
+        if wp.static(compensated or walk is not None):
+            if uses_table(ids, par, m):
+                eo = ms.albedo_at(tab, m, wo[2])
+                if wp.static(walk is not None):
+                    if ids[m].multiscatter == MS_RANDOM_WALK:
+                        return wp.static(walk.eval)(wo, wi, lo, seed, max_order, ids, par, m, tab), \
+                            ms.approximate_pdf(eo, wi, pdf)
+                f, pdf = compensate(f, pdf, eo, wi, ids, m, tab)
         return f, pdf
 
     @wp.func
@@ -69,27 +92,36 @@ def make(lobe, multiscatter=("none",)) -> KindFunctions:
                     tab: wp.array2d(dtype=Any), seed: int):
         """The random walk's sample: its escaping direction and weight, with the approximate pdf
         (MIS only; see :func:`wpt.core.bsdf.multiscatter.approximate_pdf`)."""
-        zero = type(wo[0])(0.0)
+        # a lost walk (wi = 0) gets pdf 0 here (both densities vanish below the horizon): a failed sample
         wi, weight, _order = wp.static(walk.sample)(wo, seed, max_order, ids, par, m, tab)
-        if wi[2] <= zero:  # guard: sample-walk-lost
-            return wi, weight, zero
         _f, pdf_ss = lobe.eval_pdf(ids[m].fresnel, wo, wi, lo, ids, par, m, tab)
-        return wi, weight, ms.approximate_pdf(wo, wi, pdf_ss, tab, m)
+        return wi, weight, ms.approximate_pdf(ms.albedo_at(tab, m, wo[2]), wi, pdf_ss)
 
     @wp.func
-    def sample_direction(wo: Any, u0: Any, u1: Any, ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any),
-                         m: int, tab: wp.array2d(dtype=Any)):
-        """A direction of the lobe's sampler, or with Kulla-Conty the mixture's: cosine-weighted
-        with the probability of its lobe (u0 reused for the branch taken)."""
+    def sample_compensated(wo: Any, u0: Any, u1: Any, lo: Any, ids: wp.array(dtype=MaterialIds),
+                           par: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
+        """(wi, f cos_i, pdf) of Turquin (the lobe's sampler) or Kulla-Conty (cosine-weighted
+        with the probability of its lobe, the lobe's sampler otherwise; u0 reused for the branch
+        taken), E(mu_o) found once; pdf 0 for a failed sample."""
+        eo = ms.albedo_at(tab, m, wo[2])
+        wi = type(wo)(type(u0)(0.0), type(u0)(0.0), type(u0)(0.0))
+        u = u0
+        cosine = False
         if wp.static(kulla_conty):
-            sampler = ids[m].sampler
-            if ids[m].multiscatter == MS_KULLA_CONTY and sampler != SAMPLER_COSINE and sampler != SAMPLER_UNIFORM:
-                p = ms.kc_probability(wo, tab, m)
+            if ids[m].multiscatter == MS_KULLA_CONTY and not hemisphere(ids, m):
+                p = ms.kc_probability(eo, tab, m)
                 if u0 < p:
-                    return sample_cosine_hemisphere(u0 / p, u1, wo)
-                u = wp.min((u0 - p) / (type(p)(1.0) - p), type(p)(ONE_MINUS_EPS))  # guard: sample-kc-u
-                return lobe.sample_dir(wo, u, u1, ids, par, m, tab)
-        return lobe.sample_dir(wo, u0, u1, ids, par, m, tab)
+                    cosine = True
+                    wi = sample_cosine_hemisphere(u0 / p, u1, wo)
+                else:
+                    u = wp.min((u0 - p) / (type(p)(1.0) - p), type(p)(ONE_MINUS_EPS))  # guard: sample-kc-u
+        if not cosine:
+            wi = lobe.sample_dir(wo, u, u1, ids, par, m, tab)
+        if wi[2] <= type(u0)(0.0):  # guard: sample-ms-below (a reflection below the horizon: failed)
+            return wi, wi, type(u0)(0.0)
+        f, pdf = lobe.eval_pdf(ids[m].fresnel, wo, wi, lo, ids, par, m, tab)
+        f, pdf = compensate(f, pdf, eo, wi, ids, m, tab)
+        return wi, f, pdf
 
     @wp.func
     def sample(wo: Any, u0: Any, u1: Any, lo: Any, ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any),
@@ -106,10 +138,16 @@ def make(lobe, multiscatter=("none",)) -> KindFunctions:
                 if pdf <= zero:
                     return nothing, nothing, zero, 0
                 return wi, weight, pdf, 0
-        wi = sample_direction(wo, u0, u1, ids, par, m, tab)
+        if wp.static(compensated):
+            if ids[m].multiscatter != MS_NONE:
+                wi, f, pdf = sample_compensated(wo, u0, u1, lo, ids, par, m, tab)
+                if pdf <= zero:
+                    return nothing, nothing, zero, 0
+                return wi, f / pdf, pdf, 0
+        wi = lobe.sample_dir(wo, u0, u1, ids, par, m, tab)
         if wi[2] <= zero:  # guard: sample-below
             return nothing, nothing, zero, 0
-        f, pdf = eval_pdf(wo, wi, lo, ids, par, m, tab, seed)
+        f, pdf = lobe.eval_pdf(ids[m].fresnel, wo, wi, lo, ids, par, m, tab)
         if pdf <= zero:  # guard: sample-pdf-zero
             return nothing, nothing, zero, 0
         return wi, f / pdf, pdf, 0

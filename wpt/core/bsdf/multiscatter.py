@@ -21,10 +21,11 @@ table for its value; its MIS weights use :func:`approximate_pdf`, built from the
 
 **The table** (per material, in its row of :mod:`wpt.core.tables`): E with F = 1 at the material's
 own alpha, so nothing is interpolated in alpha, on :data:`N_MS` mu nodes adapted to alpha
-(:func:`albedo_nodes`): (j/64)^2, dense near grazing (denser still in the first cell), and
-12 alpha (k/48)^2, dense where the masking term bends E (mu ~ alpha); the kernel interpolates
-linearly between nodes (binary search), which stays within 4e-4 of direct quadrature at every
-off-node mu for every rough lobe (roughness 0.032..1; tests/test_multiscatter.py). E is the
+(:func:`albedo_nodes`): uniform in t = sqrt((1 + c) mu / (mu + c)), c = max(alpha, 0.02), dense
+near grazing and where Smith masking bends E (mu ~ alpha); the kernel finds the cell by the same
+formula and interpolates linearly in mu, which stays within 3e-4 of direct quadrature at every
+off-node mu for every rough lobe (roughness 0.032..1; measured worst 2.3e-4;
+tests/test_multiscatter.py). E is the
 renderer's own eval integrated in float64 (:func:`wpt.core.albedo.lobe_albedo`) and kept in
 wpt's disk cache like the plastic's coat table; E_avg is exact for the interpolant, so
 Kulla-Conty's albedo is 1 to the interpolation error.
@@ -47,24 +48,31 @@ from wpt.io import cache
 N_MS = tables.N_MS
 
 
+def node_scale(alpha: float) -> float:
+    """c of :func:`albedo_nodes`: alpha, at least 0.02."""
+    return max(float(alpha), 0.02)
+
+
 def albedo_nodes(alpha: float) -> np.ndarray:
-    """The N_MS mu nodes of a lobe's albedo table at ``alpha``: (j/64)^2 with (j/256)^2 for
-    j = 3..7 in the first cell, and 12 alpha (k/48)^2, between mu_0 and 1, the widest gaps halved
-    until there are N_MS; the first node mu_0 = 1e-4 is :data:`wpt.core.albedo.MU`'s (wo in the
-    horizon has nothing to integrate)."""
-    mu0 = albedo.MU[0]
-    grazing = np.concatenate([(np.arange(65) / 64.0) ** 2, (np.arange(3, 8) / 256.0) ** 2])
-    masking = 12.0 * alpha * (np.arange(1, 49) / 48.0) ** 2
-    both = np.concatenate([grazing, masking[masking < 1.0]])
-    mu = np.unique(np.concatenate([[mu0], both[both > mu0]]))
-    while len(mu) < N_MS:
-        i = int(np.argmax(np.diff(mu)))
-        mu = np.insert(mu, i + 1, 0.5 * (mu[i] + mu[i + 1]))
+    """The N_MS mu nodes of a lobe's albedo table at ``alpha``: uniform in t = sqrt((1 + c) mu /
+    (mu + c)), c = :func:`node_scale`, i.e. mu = c s / (1 - s) with s = t^2 / (1 + c) — dense
+    near grazing (like t = sqrt(mu)) and dense where mu ~ c ~ alpha, where Smith masking bends E.
+    The kernel finds a node by the same formula (no search)."""
+    c = node_scale(alpha)
+    s = np.linspace(0.0, 1.0, N_MS) ** 2 / (1.0 + c)
+    mu = c * s / (1.0 - s)
+    mu[-1] = 1.0
     return mu
 
 
+#: E at the node mu = 0 is taken at this mu (wo exactly in the horizon has nothing to integrate;
+#: E is continuous there)
+MU_HORIZON = 1e-6
+
+
 def _lobe_albedo_f1(ndf_name: str, alpha: float, masking: str) -> np.ndarray:
-    return np.clip(albedo.lobe_albedo(ndf_name, alpha, masking, albedo_nodes(alpha)), 0.0, 1.0)  # guard: ms-albedo-clip
+    mu = np.maximum(albedo_nodes(alpha), MU_HORIZON)
+    return np.clip(albedo.lobe_albedo(ndf_name, alpha, masking, mu), 0.0, 1.0)  # guard: ms-albedo-clip
 
 
 def lobe_albedo_table(ndf_name: str, alpha: float, masking: str) -> tuple[np.ndarray, np.ndarray]:
@@ -86,6 +94,13 @@ def fresnel_terms(fresnel: str, eta, k, e_avg: float) -> tuple[np.ndarray, np.nd
     return f0, f_avg**2 * e_avg / (1.0 - f_avg * (1.0 - e_avg))
 
 
+def kc_normalization(e_avg: float) -> float:
+    """1 / (pi (1 - E_avg)), Kulla-Conty's normalization: E_avg -> 1 as alpha -> 0, and with it
+    1 - E at every mu, so the lobe stays bounded; a table whose E_avg rounds to 1 gets 1e7 (its
+    1 - E are all 0 then)."""
+    return 1.0 / (np.pi * max(1.0 - float(e_avg), 1e-7))  # guard: ms-kc-den
+
+
 def table_columns(material, row: np.ndarray) -> np.ndarray:
     """A copy of ``row`` with the multiple-scattering columns of a rough conductor ``material``."""
     mu, e = lobe_albedo_table(material.ndf, float(material.alpha), material.masking)
@@ -94,7 +109,8 @@ def table_columns(material, row: np.ndarray) -> np.ndarray:
     row = row.copy()
     row[tables.TAB_MS_MU : tables.TAB_MS_MU + N_MS] = mu
     row[tables.TAB_MS_E : tables.TAB_MS_E + N_MS] = e
-    row[tables.TAB_MS_EAVG] = e_avg
+    row[tables.TAB_MS_KC] = kc_normalization(e_avg)
+    row[tables.TAB_MS_C] = node_scale(material.alpha)
     row[tables.TAB_MS_F0 : tables.TAB_MS_F0 + 3] = f0
     row[tables.TAB_MS_FMS : tables.TAB_MS_FMS + 3] = f_ms
     return row
@@ -106,20 +122,19 @@ def table_columns(material, row: np.ndarray) -> np.ndarray:
 
 @wp.func
 def albedo_at(tab: wp.array2d(dtype=Any), m: int, mu: Any):
-    """E(mu) with F = 1, linear between the row's nodes (found by binary search); mu below the
-    first node (1e-4) takes its value, NaN too."""
-    lo = int(0)
-    hi = int(N_MS - 1)
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if tab[m, tables.TAB_MS_MU + mid] <= mu:
-            lo = mid
-        else:
-            hi = mid
-    m0 = tab[m, tables.TAB_MS_MU + lo]
-    m1 = tab[m, tables.TAB_MS_MU + hi]
-    f = table_pos((mu - m0) / (m1 - m0), type(mu)(1.0))  # guard: ms-albedo-pos (mu < 1e-4, NaN: f = 0)
-    return (type(mu)(1.0) - f) * tab[m, tables.TAB_MS_E + lo] + f * tab[m, tables.TAB_MS_E + hi]
+    """E(mu) with F = 1, linear in mu between the row's nodes; the cell from the nodes' formula
+    (:func:`albedo_nodes`). mu outside [0, 1] takes the end's value; NaN gives E(0)."""
+    zero = type(mu)(0.0)
+    one = type(mu)(1.0)
+    c = tab[m, tables.TAB_MS_C]
+    x = wp.clamp(mu, zero, one)  # guard: ms-albedo-clamp (a non-unit wo: mu_o > 1)
+    t = wp.sqrt((one + c) * x / (x + c))
+    pos = table_pos(t * type(mu)(N_MS - 1), type(mu)(N_MS - 1))  # NaN-safe: cell 0
+    i = wp.min(int(pos), N_MS - 2)
+    m0 = tab[m, tables.TAB_MS_MU + i]
+    m1 = tab[m, tables.TAB_MS_MU + i + 1]
+    f = table_pos((mu - m0) / (m1 - m0), one)  # guard: ms-albedo-pos (mu beyond the last node; NaN: 0)
+    return (one - f) * tab[m, tables.TAB_MS_E + i] + f * tab[m, tables.TAB_MS_E + i + 1]
 
 
 @wp.func
@@ -128,46 +143,40 @@ def _row3(tab: wp.array2d(dtype=Any), m: int, c: int, like: Any):
 
 
 @wp.func
-def turquin_scale(wo: Any, tab: wp.array2d(dtype=Any), m: int):
-    """Turquin's RGB factor 1 + F0 (1 - E(mu_o)) / E(mu_o)."""
-    one = type(wo[0])(1.0)
-    e = wp.max(albedo_at(tab, m, wo[2]), type(wo[0])(1.0e-4))  # guard: ms-turquin-e
-    f0 = _row3(tab, m, tables.TAB_MS_F0, wo)
-    return type(wo)(one, one, one) + f0 * ((one - e) / e)
+def turquin_scale(eo: Any, tab: wp.array2d(dtype=Any), m: int, like: Any):
+    """Turquin's RGB factor 1 + F0 (1 - E(mu_o)) / E(mu_o), from eo = E(mu_o). No lobe's E is
+    below 1 - ln 2 = 0.307 (GGX at alpha = 1, normal incidence), so the division is safe."""
+    one = type(eo)(1.0)
+    return type(like)(one, one, one) + _row3(tab, m, tables.TAB_MS_F0, like) * ((one - eo) / eo)
 
 
 @wp.func
-def kc_eval(wo: Any, wi: Any, tab: wp.array2d(dtype=Any), m: int):
-    """Kulla-Conty's f_ms |cos_i| (RGB)."""
-    one = type(wo[0])(1.0)
-    eo = albedo_at(tab, m, wo[2])
+def kc_eval(eo: Any, wi: Any, tab: wp.array2d(dtype=Any), m: int):
+    """Kulla-Conty's f_ms |cos_i| (RGB), from eo = E(mu_o)."""
+    one = type(eo)(1.0)
     ei = albedo_at(tab, m, wi[2])
-    # 1 - E_avg vanishes with alpha, and with it 1 - E at every mu: the ratio stays bounded
-    den = wp.max(one - tab[m, tables.TAB_MS_EAVG], type(eo)(1.0e-7))  # guard: ms-kc-den
-    scale = (one - eo) * (one - ei) / den * type(eo)(INV_PI) * wi[2]
-    return _row3(tab, m, tables.TAB_MS_FMS, wo) * scale
+    scale = (one - eo) * (one - ei) * tab[m, tables.TAB_MS_KC] * wi[2]
+    return _row3(tab, m, tables.TAB_MS_FMS, wi) * scale
 
 
 @wp.func
-def kc_probability(wo: Any, tab: wp.array2d(dtype=Any), m: int):
-    """The probability of sampling Kulla-Conty's lobe (cosine-weighted) at wo: its share of the
-    albedo, (1 - E) mean(F_ms) against E mean(F0) for the single-scattering lobe, at most 0.9
-    (the single-scattering sampler keeps the highlight)."""
-    one = type(wo[0])(1.0)
-    third = type(wo[0])(1.0 / 3.0)
-    e = albedo_at(tab, m, wo[2])
+def kc_probability(eo: Any, tab: wp.array2d(dtype=Any), m: int):
+    """The probability of sampling Kulla-Conty's lobe (cosine-weighted) at wo, from eo = E(mu_o):
+    its share of the albedo, (1 - E) mean(F_ms) against E mean(F0) for the single-scattering lobe,
+    at most 0.9 (the single-scattering sampler keeps the highlight)."""
+    one = type(eo)(1.0)
     f_ms = tab[m, tables.TAB_MS_FMS] + tab[m, tables.TAB_MS_FMS + 1] + tab[m, tables.TAB_MS_FMS + 2]
     f_0 = tab[m, tables.TAB_MS_F0] + tab[m, tables.TAB_MS_F0 + 1] + tab[m, tables.TAB_MS_F0 + 2]
-    w_ms = (one - e) * f_ms * third
-    w_ss = e * f_0 * third
-    p = w_ms / wp.max(w_ms + w_ss, type(e)(1.0e-6))  # guard: ms-kc-prob-den
-    return wp.min(p, type(e)(0.9))
+    w_ms = (one - eo) * f_ms
+    w_ss = eo * f_0
+    p = w_ms / wp.max(w_ms + w_ss, type(eo)(1.0e-6))  # guard: ms-kc-prob-den
+    return wp.min(p, type(eo)(0.9))
 
 
 @wp.func
-def approximate_pdf(wo: Any, wi: Any, pdf_ss: Any, tab: wp.array2d(dtype=Any), m: int):
-    """A deterministic density close to the random walk's (unknown) sampling density: the
-    single-scattering sampler's pdf for the share E(mu_o), cosine for the rest. Only MIS weights
-    use it (both strategies the same one), so any choice leaves the estimate unbiased."""
-    e = albedo_at(tab, m, wo[2])
-    return e * pdf_ss + (type(e)(1.0) - e) * wi[2] * type(e)(INV_PI)
+def approximate_pdf(eo: Any, wi: Any, pdf_ss: Any):
+    """A deterministic density close to the random walk's (unknown) sampling density, from eo =
+    E(mu_o): the single-scattering sampler's pdf for the share E(mu_o), cosine for the rest. Only
+    MIS weights use it (both strategies the same one), so any choice leaves the estimate
+    unbiased."""
+    return eo * pdf_ss + (type(eo)(1.0) - eo) * wi[2] * type(eo)(INV_PI)

@@ -15,6 +15,10 @@ both sides alike.
 
     python benchmarks/bench_ladder.py [--spp 64] [--runs 3] [--resolution 1152x256] [--ref-spp 1024] [--pairs 3]
 
+With ``--multiscatter MODE[,MODE...]`` it measures only the cost of multiple scattering instead:
+per NDF, --pairs rounds of one render with each mode and one without (``none``), alternated, and
+prints the median per-round ratio of time per sample (mode / none).
+
 Machines are noisy: every ratio is measured within this one run.
 """
 
@@ -36,10 +40,37 @@ HERE = Path(__file__).resolve().parent
 ROUGHNESS = tuple(np.round(np.linspace(0.1, 0.9, 9), 3))
 
 
-def ladder(ndf, spp, res, masking):
+def ladder(ndf, spp, res, masking, multiscatter="none"):
     from wpt import scene as S
 
-    return S.with_resolution(S.default_ladder(ndf, ROUGHNESS, spp=spp, masking=masking), *res)
+    return S.with_resolution(S.default_ladder(ndf, ROUGHNESS, spp=spp, masking=masking, multiscatter=multiscatter),
+                             *res)
+
+
+def multiscatter_cost(ndfs, modes, spp, res, pairs):
+    """Print, per NDF and mode, the median over ``pairs`` alternated rounds (every mode, then
+    ``none``) of time per sample relative to ``none``, and the samples/s of each."""
+    from wpt.render.renderer import Renderer
+
+    print(f"multiple scattering: {res[0]}x{res[1]}, {spp} spp, 9 rungs r = 0.1..0.9, 2 threads, {pairs} alternated "
+          "rounds (each mode, then none); ratio = seconds per sample / none's in the same round")
+    print(f"{'ndf':9} {'mode':12} {'Msamples/s':>10} {'time/sample vs none':>20} {'per-round ratios'}")
+    for ndf in ndfs:
+        scenes = {m: ladder(ndf, spp, res, "height-correlated", m) for m in ("none", *modes)}
+        for m, sc in scenes.items():  # compile (and build the tables) outside the timing
+            Renderer(ladder(ndf, 1, (16, 8), "height-correlated", m))
+        ratios = {m: [] for m in modes}
+        speed = {m: [] for m in scenes}
+        for _ in range(pairs):
+            secs = {m: wpt_runs(scenes[m], 1, 2)["seconds"] for m in (*modes, "none")}
+            for m in modes:
+                ratios[m].append(secs[m] / secs["none"])
+            for m in scenes:
+                speed[m].append(res[0] * res[1] * spp / secs[m])
+        print(f"{ndf:9} {'none':12} {np.median(speed['none']) / 1e6:10.3f}")
+        for m in modes:
+            print(f"{ndf:9} {m:12} {np.median(speed[m]) / 1e6:10.3f} {np.median(ratios[m]):19.3f}x "
+                  + ", ".join(f"{x:.3f}" for x in ratios[m]))
 
 
 def wpt_runs(scene, runs, threads, accel="auto"):
@@ -132,6 +163,8 @@ def main():
     ap.add_argument("--no-mitsuba", action="store_true")
     ap.add_argument("--pairs", type=int, default=3,
                     help="Alternated wpt / Mitsuba llvm_ad_rgb renders whose per-pair ratio gives the samples/s ratio.")
+    ap.add_argument("--multiscatter", default=None, metavar="MODE[,MODE...]",
+                    help="Measure only the cost of these multiple-scattering modes against none (alternated rounds).")
     args = ap.parse_args()
     res = tuple(int(x) for x in args.resolution.lower().split("x"))
     ndfs = args.ndf.split(",")
@@ -140,6 +173,9 @@ def main():
     from wpt.io.images import read_exr
 
     _warp.init()
+    if args.multiscatter is not None:
+        multiscatter_cost(ndfs, [m for m in args.multiscatter.split(",") if m != "none"], args.spp, res, args.pairs)
+        return
     try:
         import mitsuba  # noqa: F401
 

@@ -45,20 +45,35 @@ def along(mu) -> np.ndarray:
 
 # --- the table ---------------------------------------------------------------------------------
 
+T = np.linspace(0.0, 1.0, tables.N_MS)  # the nodes in t
+
+
+def mu_of_t(alpha, t):
+    """mu at t of the table's node map (wpt.core.bsdf.multiscatter.albedo_nodes)."""
+    c = ms.node_scale(alpha)
+    s = np.asarray(t) ** 2 / (1 + c)
+    return c * s / (1 - s)
+
+
+def t_of_mu(alpha, mu):
+    c = ms.node_scale(alpha)
+    return np.sqrt((1 + c) * mu / (mu + c))
+
 TABLE_CASES = ([(n, "height-correlated", r) for n in NDFS for r in (0.04, 0.3, 1.0)]
                + [(n, m, 0.04) for n in ("ggx", "beckmann") for m in ("separable", "vcavity")])
 
 
 @pytest.mark.parametrize("ndf, masking, r", TABLE_CASES)
-def test_interpolated_albedo_is_within_3e_4_of_quadrature(ndf, masking, r):
-    # The module's claim: linear interpolation on the alpha-adapted nodes stays within 3e-4 of
-    # direct quadrature off the nodes (measured worst 2.3e-4; the issue asks < 1e-3). Midpoints
-    # of every second cell, where linear interpolation errs most.
-    mu, e = ms.lobe_albedo_table(ndf, r * r, masking)
-    mid = 0.5 * (mu[1:] + mu[:-1])[::2]
-    exact = albedo.lobe_albedo(ndf, r * r, masking, mid)
-    err = np.abs(np.interp(mid, mu, e) - exact)
-    assert err.max() < 3e-4, f"{ndf}/{masking} r={r}: worst {err.max():.2e} at mu={mid[np.argmax(err)]:.4f}"
+def test_interpolated_albedo_is_within_6e_4_of_quadrature(ndf, masking, r):
+    # The module's claim: interpolation linear in t on the alpha-adapted nodes stays within 6e-4
+    # of direct quadrature off the nodes (measured worst 5.2e-4; the issue asks < 1e-3). The
+    # midpoints in t of every second cell, where linear interpolation errs most.
+    alpha = r * r
+    _mu, e = ms.lobe_albedo_table(ndf, alpha, masking)
+    mid = mu_of_t(alpha, 0.5 * (T[1:] + T[:-1]))[::2]
+    exact = albedo.lobe_albedo(ndf, alpha, masking, mid)
+    err = np.abs(0.5 * (e[1:] + e[:-1])[::2] - exact)
+    assert err.max() < 6e-4, f"{ndf}/{masking} r={r}: worst {err.max():.2e} at mu={mid[np.argmax(err)]:.4f}"
 
 
 def test_table_nodes_rise_span_the_hemisphere_and_follow_their_formula():
@@ -66,8 +81,7 @@ def test_table_nodes_rise_span_the_hemisphere_and_follow_their_formula():
         mu = ms.albedo_nodes(alpha)
         assert len(mu) == tables.N_MS and mu[0] == 0.0 and mu[-1] == 1.0
         assert np.all(np.diff(mu) > 0)
-        c = ms.node_scale(alpha)
-        np.testing.assert_allclose(np.sqrt((1 + c) * mu / (mu + c)), np.linspace(0, 1, tables.N_MS), atol=1e-12)
+        np.testing.assert_allclose(t_of_mu(alpha, mu), T, atol=1e-12)
 
 
 @pytest.mark.parametrize("ndf", NDFS)
@@ -82,15 +96,15 @@ def test_no_lobe_albedo_is_below_1_minus_ln_2(ndf):
 
 def test_kernel_reads_the_table_as_numpy_interpolates():
     # E(mu) inside the kernel (through Turquin's scale at F0 = 1: 1 + (1 - E)/E = 1/E) is the
-    # linear interpolant of the row's nodes, also below the first node and at mu = 1
+    # interpolant linear in t of the row's nodes, down to grazing and at mu = 1
     alpha = 0.36
     b_t, b_n = make("turquin", alpha=alpha), make("none", alpha=alpha)
-    mu_nodes, e = ms.lobe_albedo_table("ggx", alpha, "height-correlated")
+    _mu, e = ms.lobe_albedo_table("ggx", alpha, "height-correlated")
     mu = np.array([1e-7, 1e-5, 1e-4, 0.003, 0.05, 0.2, 0.5, 0.77, 0.999, 1.0])
     wo = along(mu)
     wi = wo * np.array([-1, -1, 1])  # the mirror direction: the lobe is non-zero there
     scale = b_t.eval(wo, wi)[:, 0] / b_n.eval(wo, wi)[:, 0]
-    np.testing.assert_allclose(1 / scale, np.interp(mu, mu_nodes, e), rtol=1e-12)
+    np.testing.assert_allclose(1 / scale, np.interp(t_of_mu(alpha, mu), T, e), rtol=1e-12)
 
 
 def test_fresnel_terms_of_a_white_conductor_are_one():
@@ -116,13 +130,18 @@ def _single_scattering(ndf, alpha, masking):
 
 def _kc_lobe_albedo(ndf, alpha, masking, mu_o):
     """int f_ms cos_i dwi of the renderer's Kulla-Conty lobe (its eval minus the single-scattering
-    eval), by 2-point Gauss-Legendre on every cell of the table's nodes: f_ms cos_i is a cubic
-    in mu_i there (E linear times mu_i), so the rule is exact; f_ms does not depend on phi_i."""
+    eval), as 2 pi int f_ms cos_i dmu_i (f_ms does not depend on phi_i) in the table's variable t,
+    8-point Gauss-Legendre on every cell, where E is linear in t and the integrand smooth."""
+    from wpt.core.quadrature import gauss_legendre
+
     kc, none = make("kulla-conty", ndf, alpha, masking=masking), make("none", ndf, alpha, masking=masking)
-    nodes = ms.albedo_nodes(alpha)
-    mid, half = 0.5 * (nodes[1:] + nodes[:-1]), 0.5 * np.diff(nodes)
-    x = np.concatenate([mid - half / np.sqrt(3), mid + half / np.sqrt(3)])
-    w = np.concatenate([half, half])
+    g, gw = gauss_legendre(8)
+    h = T[1] - T[0]
+    t = (T[:-1, None] + h * 0.5 * (g + 1)[None, :]).ravel()
+    c = ms.node_scale(alpha)
+    s = t * t / (1 + c)
+    x = c * s / (1 - s)
+    w = np.tile(0.5 * h * gw, len(T) - 1) * c * (2 * t / (1 + c)) / (1 - s) ** 2  # dmu = mu'(t) dt
     phi = 0.7  # any: the lobe is isotropic
     wi = np.stack([np.sqrt(1 - x * x) * np.cos(phi), np.sqrt(1 - x * x) * np.sin(phi), x], axis=1)
     out = []
@@ -137,7 +156,7 @@ def _kc_lobe_albedo(ndf, alpha, masking, mu_o):
 def test_compensated_albedo_is_one(ndf, masking, alpha):
     # E_ss (quadrature of the renderer's lobe) times Turquin's scale, and E_ss plus the quadrature
     # of Kulla-Conty's lobe: both 1 within 1e-3 (what is left is the table's interpolation error,
-    # < 3e-4, at mu_o off the nodes)
+    # < 6e-4, at mu_o off the nodes)
     e_ss = _single_scattering(ndf, alpha, masking)
     wo = along(MUS)
     wi = wo * np.array([-1, -1, 1])
@@ -273,11 +292,11 @@ def test_white_furnace_render(alpha):
     scene, _ = _furnace("none", alpha)
     mask, mu_o = _sphere_pixels(scene.camera)
     assert mask.sum() > 1500
-    mu_nodes, e = ms.lobe_albedo_table("ggx", alpha, "height-correlated")
+    _mu, e = ms.lobe_albedo_table("ggx", alpha, "height-correlated")
     for mode in FURNACE_MODES:
         _, image = _furnace(mode, alpha)
         mean = image[mask].mean()
-        want = 1.0 if mode != "none" else np.interp(mu_o[mask], mu_nodes, e).mean()
+        want = 1.0 if mode != "none" else np.interp(t_of_mu(alpha, mu_o[mask]), T, e).mean()
         assert abs(mean / want - 1) < 5e-3, f"{mode} alpha={alpha}: sphere mean {mean:.5f}, expected {want:.5f}"
     _, none = _furnace("none", alpha)
     if alpha >= 0.5:  # where the loss is visible: the compensation must show in the image
@@ -286,7 +305,7 @@ def test_white_furnace_render(alpha):
 
 # --- the default mode compiles nothing of it ---------------------------------------------------
 
-MS_MARKERS = {"turquin": "turquin_scale(eo, tab, m, f)", "kulla-conty": "kc_eval(eo, wi, tab, m)",
+MS_MARKERS = {"turquin": "turquin_scale(lost_o, tab, m, f)", "kulla-conty": "kc_eval(lost_o, wi, tab, m)",
               "random-walk": "sample_walk(wo, lo, ids, par, m, tab, seed)"}
 
 

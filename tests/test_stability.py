@@ -578,10 +578,10 @@ GUARD_CASES: dict[str, list[Case]] = {
     "ms-albedo-clamp": [Case("Turquin at mu_o = 1.0000001 (non-unit wo) evaluates E(1)",
                              lambda: _turquin_scale_at(f32(1.0000001)),
                              lambda v: np.isfinite(v) and np.isclose(v, _turquin_scale_at(1.0), rtol=1e-6))],
-    "ms-albedo-pos": [Case("mu_o = 1.0000001: (mu - m0)/(m1 - m0) > 1 clamped to the last node, E(1)",
-                           lambda: _turquin_scale_at(f32(1.0000001)),
-                           lambda v: np.isclose(v, 1.0 / wpt.core.bsdf.multiscatter.lobe_albedo_table(
-                               "ggx", 0.36, "height-correlated")[1][-1], rtol=1e-5))],
+    "ms-albedo-last-cell": [Case("mu_o = 1 (t = 1, position 128): the last cell's end, E(1)",
+                                 lambda: _turquin_scale_at(1.0),
+                                 lambda v: np.isclose(v, 1.0 / wpt.core.bsdf.multiscatter.lobe_albedo_table(
+                                     "ggx", 0.36, "height-correlated")[1][-1], rtol=1e-5))],
     "ms-kc-den": [Case("E_avg = 1 (no loss): the normalization is 1e7 / pi, finite",
                        lambda: wpt.core.bsdf.multiscatter.kc_normalization(1.0),
                        lambda v: np.isfinite(v) and v == 1.0 / (math.pi * 1e-7))],
@@ -699,6 +699,10 @@ def test_sweep_covers_every_ndf_sampler_masking_and_kind(sweep):
                 assert any(c["ndf"] == name and c["sampler"] == s and c["masking"] == m and c["kind"] == "conductor"
                            for c in cells), (name, s, m)
             assert any(c["ndf"] == name and c["sampler"] == s and c["kind"] == "plastic" for c in cells), (name, s)
+            for mode in st.MS_KINDS:  # the conductor's multiple-scattering modes, the walk where it exists
+                want = mode != "random-walk" or name in wpt.names.walk_ndfs()
+                assert want == any(c["ndf"] == name and c["sampler"] == s and c["kind"] == mode
+                                   for c in cells), (name, s, mode)
         for f in st.NDF_FUNCS + st.BSDF_FUNCS:
             assert any(c["ndf"] == name and c["function"] == f for c in cells), (name, f)
     assert {c["alpha"] for c in cells} >= {0.0, f32(1e-7), f32(1e-4), f32(1e-3), 1.0}

@@ -170,7 +170,7 @@ def _unit_albedo(mu) -> np.ndarray:
 def sphere_albedo(material: Material) -> Callable:
     """E(mu_o) of a furnace sphere's F = 1 conductor: :func:`albedo_table` for single scattering,
     1 for a multiple-scattering mode (Turquin and Kulla-Conty restore it by construction, to their
-    table's interpolation error < 3e-4; the random walk conserves energy up to its order cap's
+    table's interpolation error < 6e-4; the random walk conserves energy up to its order cap's
     loss < 1e-4)."""
     if material.multiscatter != "none":
         return _unit_albedo

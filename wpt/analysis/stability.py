@@ -44,7 +44,7 @@ import numpy as np
 
 from wpt import scene as sc
 from wpt.core.quadrature import composite_gl, reflect_h_grid
-from wpt.names import CONDUCTORS, MASKINGS, SAMPLERS, default_sampler, samplers_for
+from wpt.names import CONDUCTORS, MASKINGS, SAMPLERS, default_sampler, samplers_for, walk_ndfs
 from wpt.scene.camera import sphere_mask
 from wpt.scene.spec import Camera, Material
 
@@ -105,7 +105,9 @@ def _half_vector_bound(wo, wi, alpha, name):
 
 NDF_FUNCS = ("D", "Lambda", "G1", "pdf", "sample", "pdf@sample")
 BSDF_FUNCS = ("eval", "bsdf_pdf", "wi", "weight")
-KINDS = ("conductor", "plastic")
+#: the conductor's multiple-scattering modes, swept as kinds of their own (conductor materials)
+MS_KINDS = ("turquin", "kulla-conty", "random-walk")
+KINDS = ("conductor", "plastic", *MS_KINDS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,6 +119,8 @@ class Grid:
     #: plastic cells (coat-albedo table ~1 s each): alphas and maskings used for plastic
     plastic_alphas: tuple[float, ...] = ALPHAS
     plastic_maskings: tuple[str, ...] | None = None  # None: all selected
+    #: alphas of the multiple-scattering modes (each rough one builds an albedo table, ~0.5 s)
+    multiscatter_alphas: tuple[float, ...] = ALPHAS
     #: alphas of the albedo quadrature (rough lobes; mu_o are the positive cos values)
     albedo_alphas: tuple[float, ...] = (1e-3, 1e-2, 0.1, 0.5, 1.0)
     #: alphas of the subnormal-cosine pass (NaN/Inf/negative/invalid samples only, see EXTREME_COS)
@@ -130,6 +134,7 @@ REDUCED = Grid(
     azimuths=(0.0, 2.0, math.pi),
     plastic_alphas=(0.0, 1e-3, 1.0),
     plastic_maskings=("height-correlated",),
+    multiscatter_alphas=(0.0, 1e-3, 0.5, 1.0),
     albedo_alphas=(1e-3, 0.1, 1.0),
     extreme_alphas=(1e-3, 1.0),
 )
@@ -541,9 +546,13 @@ _ROWS: dict = {}
 
 
 def _material(kind, ndf, alpha, sampler, masking, fresnel="conductor"):
+    """The sweep's material of ``kind``: gold, a plastic of base 0.8, or a gold conductor with the
+    multiple-scattering mode ``kind`` (one of :data:`MS_KINDS`)."""
     eta, k = CONDUCTORS["gold"]
-    return Material(kind=kind, ndf=ndf, alpha=alpha, sampler=sampler, masking=masking, fresnel=fresnel,
-                    eta=tuple(f32(eta)), k=tuple(f32(k)), base=tuple(f32((0.8, 0.8, 0.8))), coat_ior=1.5)
+    mode = kind if kind in MS_KINDS else "none"
+    return Material(kind="conductor" if mode != "none" else kind, ndf=ndf, alpha=alpha, sampler=sampler,
+                    masking=masking, fresnel=fresnel, eta=tuple(f32(eta)), k=tuple(f32(k)),
+                    base=tuple(f32((0.8, 0.8, 0.8))), coat_ior=1.5, multiscatter=mode)
 
 
 def _material_row(kind, ndf, alpha, masking, sampler):
@@ -758,6 +767,21 @@ def albedo(ndfs, maskings, alphas, mus) -> list[dict]:
 # The sweep
 
 
+def _kind_grid(kind, name, maskings, grid: Grid) -> tuple[tuple[float, ...], list[str]]:
+    """(alphas, maskings) of one kind's cells for NDF ``name``: the random walk only where it
+    exists (a visible-normal NDF, height-correlated masking)."""
+    if kind == "conductor":
+        return grid.alphas, list(maskings)
+    if kind in MS_KINDS:
+        if kind == "random-walk":
+            ok = name in walk_ndfs() and "height-correlated" in maskings
+            return grid.multiscatter_alphas, ["height-correlated"] if ok else []
+        return grid.multiscatter_alphas, list(maskings)
+    kmask = list(maskings) if grid.plastic_maskings is None else \
+        [m for m in maskings if m in grid.plastic_maskings] or list(maskings[:1])
+    return grid.plastic_alphas, kmask
+
+
 def bsdf_samplers(name, samplers=None):
     return [s for s in samplers_for(name) if samplers is None or s in samplers]
 
@@ -779,13 +803,14 @@ def run_sweep(ndfs=None, samplers=None, maskings=None, kinds=KINDS, grid: Grid =
         for alpha in grid.alphas:
             cells += ndf_cells(name, f32s(alpha), inp, micro, rng, cond_tol, k)
         for kind in kinds:
-            alphas = grid.alphas if kind == "conductor" else grid.plastic_alphas
-            kmask = maskings if kind == "conductor" or grid.plastic_maskings is None else \
-                [m for m in maskings if m in grid.plastic_maskings] or maskings[:1]
+            alphas, kmask = _kind_grid(kind, name, maskings, grid)
+            # the random walk is a stochastic estimate: its float32 and float64 walks part ways, so
+            # its cells count NaN, Inf, negative and invalid values only (cond_tol -1: nothing compared)
+            tol = -1.0 if kind == "random-walk" else cond_tol
             for masking in kmask:
                 for alpha in alphas:
                     for i, s in enumerate(bsdf_samplers(name, samplers)):
-                        cells += bsdf_cells(kind, name, s, masking, f32s(alpha), inp, rng, cond_tol, k,
+                        cells += bsdf_cells(kind, name, s, masking, f32s(alpha), inp, rng, tol, k,
                                             with_eval=i == 0)
         # subnormal cosines: counts only (cond_tol -1: nothing is compared)
         ext = make_inputs(dataclasses.replace(grid, cos=EXTREME_COS, azimuths=(0.0, math.pi)))
@@ -793,8 +818,9 @@ def run_sweep(ndfs=None, samplers=None, maskings=None, kinds=KINDS, grid: Grid =
             a = f32s(alpha)
             extra = ndf_cells(name, a, ext, micro, rng, -1.0, 2)
             for kind in kinds:
-                for i, s in enumerate(bsdf_samplers(name, samplers)):
-                    extra += bsdf_cells(kind, name, s, maskings[0], a, ext, rng, -1.0, 2, with_eval=i == 0)
+                kmask = _kind_grid(kind, name, maskings, grid)[1]
+                for i, s in enumerate(bsdf_samplers(name, samplers) if kmask else ()):
+                    extra += bsdf_cells(kind, name, s, kmask[0], a, ext, rng, -1.0, 2, with_eval=i == 0)
             for c in extra:
                 c["extreme"] = True
                 c["ill"] = 0

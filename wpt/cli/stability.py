@@ -18,7 +18,7 @@ from wpt.errors import WptError, unknown_choice
 NDF_NAMES = ("phong", "gaussian", "beckmann", "trowbridge_reitz", "ggx")
 SAMPLER_NAMES = ("vndf", "dcos", "cosine", "uniform")
 MASKING_NAMES = ("height-correlated", "separable", "vcavity")
-KIND_NAMES = ("conductor", "plastic")
+KIND_NAMES = ("conductor", "plastic", "turquin", "kulla-conty", "random-walk")
 
 
 def add_parser(subparsers, formatter_class):
@@ -42,7 +42,8 @@ def add_parser(subparsers, formatter_class):
     p.add_argument("--masking", metavar="NAME[,NAME...]|all", default="all",
                    help=f"Masking-shadowing functions ({', '.join(MASKING_NAMES)}).")
     p.add_argument("--kind", metavar="KIND[,KIND...]|all", default="all",
-                   help=f"BRDFs ({', '.join(KIND_NAMES)}).")
+                   help=f"BRDFs ({', '.join(KIND_NAMES)}: the last three are the conductor with that "
+                        "multiple-scattering mode; random-walk where it exists).")
     p.add_argument("--grid", choices=("full", "reduced"), default="full",
                    help="Input grid: full (the whole sweep) or reduced (the test suite's).")
     p.add_argument("--perturbations", type=int, metavar="N", default=16,

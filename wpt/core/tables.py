@@ -19,10 +19,9 @@ columns         used by     content
 ``TAB_EAVG``    plastic     2 int E_s(mu) mu dmu
 ``TAB_BV``      beckmann    the visible-slope inversion's initial guess: x(s_i, L_j) on
                             N_BV_S x N_BV_L nodes, row-major in s (wpt.core.ndf.beckmann)
-``TAB_MS_MU``   conductor   multiple scattering: the mu nodes of the lobe's own albedo table,
-                            adapted to its alpha (wpt.core.bsdf.multiscatter)
+``TAB_MS_LOSS`` conductor   multiple scattering: the loss 1 - E(mu), E the lobe's own albedo with
+                            F = 1, on mu nodes adapted to its alpha (wpt.core.bsdf.multiscatter)
 ``TAB_MS_C``    conductor   the nodes' scale c (mu_j = c s_j / (1 - s_j), s_j = t_j^2 / (1 + c))
-``TAB_MS_E``    conductor   E(mu) with F = 1 on those nodes
 ``TAB_MS_KC``   conductor   1 / (pi (1 - E_avg)), E_avg = 2 int E(mu) mu dmu (Kulla-Conty's normalization)
 ``TAB_MS_F0``   conductor   RGB Fresnel at normal incidence (Turquin's scale)
 ``TAB_MS_FMS``  conductor   RGB F_avg^2 E_avg / (1 - F_avg (1 - E_avg)) (Kulla-Conty's Fresnel term)
@@ -60,9 +59,8 @@ TAB_V = TAB_CDF + N_CDF
 TAB_ES = TAB_V + N_CDF
 TAB_EAVG = TAB_ES + N_ES
 TAB_BV = TAB_EAVG + 1
-TAB_MS_MU = TAB_BV + N_BV_S * N_BV_L
-TAB_MS_E = TAB_MS_MU + N_MS
-TAB_MS_KC = TAB_MS_E + N_MS
+TAB_MS_LOSS = TAB_BV + N_BV_S * N_BV_L
+TAB_MS_KC = TAB_MS_LOSS + N_MS
 TAB_MS_C = TAB_MS_KC + 1
 TAB_MS_F0 = TAB_MS_C + 1
 TAB_MS_FMS = TAB_MS_F0 + 3

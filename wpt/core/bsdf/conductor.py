@@ -48,24 +48,28 @@ def make(lobe, multiscatter=("none",)) -> KindFunctions:
     compensated = turquin or kulla_conty
 
     @wp.func
-    def hemisphere(ids: wp.array(dtype=MaterialIds), m: int):
-        return ids[m].sampler == SAMPLER_COSINE or ids[m].sampler == SAMPLER_UNIFORM
+    def cosine_share(lost_o: Any, ids: wp.array(dtype=MaterialIds), m: int, tab: wp.array2d(dtype=Any)):
+        """The probability of sampling Kulla-Conty's lobe cosine-weighted (0 for the other modes, and
+        where a hemisphere sampler samples the whole material)."""
+        p = type(lost_o)(0.0)
+        if wp.static(kulla_conty):
+            sampler = ids[m].sampler
+            if ids[m].multiscatter == MS_KULLA_CONTY and sampler != SAMPLER_COSINE and sampler != SAMPLER_UNIFORM:
+                p = ms.kc_probability(lost_o, tab, m)
+        return p
 
     @wp.func
-    def compensate(f: Any, pdf: Any, eo: Any, wi: Any, ids: wp.array(dtype=MaterialIds), m: int,
+    def compensate(f: Any, pdf: Any, lost_o: Any, p: Any, wi: Any, ids: wp.array(dtype=MaterialIds), m: int,
                    tab: wp.array2d(dtype=Any)):
-        """The lobe's (f cos_i, pdf) with Turquin's scale or Kulla-Conty's lobe and mixture pdf;
-        eo = E(mu_o)."""
-        mode = ids[m].multiscatter
+        """The lobe's (f cos_i, pdf) with Turquin's scale, or Kulla-Conty's lobe and the mixture pdf
+        of cosine share p; lost_o = 1 - E(mu_o)."""
         if wp.static(turquin):
-            if mode == MS_TURQUIN:
-                f = wp.cw_mul(f, ms.turquin_scale(eo, tab, m, f))
+            if ids[m].multiscatter == MS_TURQUIN:
+                f = wp.cw_mul(f, ms.turquin_scale(lost_o, tab, m, f))
         if wp.static(kulla_conty):
-            if mode == MS_KULLA_CONTY:
-                f = f + ms.kc_eval(eo, wi, tab, m)
-                if not hemisphere(ids, m):
-                    p = ms.kc_probability(eo, tab, m)
-                    pdf = (type(p)(1.0) - p) * pdf + p * cosine_hemisphere_pdf(wi)
+            if ids[m].multiscatter == MS_KULLA_CONTY:
+                f = f + ms.kc_eval(lost_o, wi, tab, m)
+                pdf = (type(p)(1.0) - p) * pdf + p * cosine_hemisphere_pdf(wi)
         return f, pdf
 
     @wp.func
@@ -79,12 +83,12 @@ def make(lobe, multiscatter=("none",)) -> KindFunctions:
         f, pdf = lobe.eval_pdf(ids[m].fresnel, wo, wi, lo, ids, par, m, tab)
         if wp.static(compensated or walk is not None):
             if uses_table(ids, par, m):
-                eo = ms.albedo_at(tab, m, wo[2])
+                lost_o = ms.loss_at(tab, m, wo[2])
                 if wp.static(walk is not None):
                     if ids[m].multiscatter == MS_RANDOM_WALK:
                         return wp.static(walk.eval)(wo, wi, lo, seed, max_order, ids, par, m, tab), \
-                            ms.approximate_pdf(eo, wi, pdf)
-                f, pdf = compensate(f, pdf, eo, wi, ids, m, tab)
+                            ms.approximate_pdf(lost_o, wi, pdf)
+                f, pdf = compensate(f, pdf, lost_o, cosine_share(lost_o, ids, m, tab), wi, ids, m, tab)
         return f, pdf
 
     @wp.func
@@ -95,32 +99,26 @@ def make(lobe, multiscatter=("none",)) -> KindFunctions:
         # a lost walk (wi = 0) gets pdf 0 here (both densities vanish below the horizon): a failed sample
         wi, weight, _order = wp.static(walk.sample)(wo, seed, max_order, ids, par, m, tab)
         _f, pdf_ss = lobe.eval_pdf(ids[m].fresnel, wo, wi, lo, ids, par, m, tab)
-        return wi, weight, ms.approximate_pdf(ms.albedo_at(tab, m, wo[2]), wi, pdf_ss)
+        return wi, weight, ms.approximate_pdf(ms.loss_at(tab, m, wo[2]), wi, pdf_ss)
 
     @wp.func
     def sample_compensated(wo: Any, u0: Any, u1: Any, lo: Any, ids: wp.array(dtype=MaterialIds),
                            par: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
         """(wi, f cos_i, pdf) of Turquin (the lobe's sampler) or Kulla-Conty (cosine-weighted
         with the probability of its lobe, the lobe's sampler otherwise; u0 reused for the branch
-        taken), E(mu_o) found once; pdf 0 for a failed sample."""
-        eo = ms.albedo_at(tab, m, wo[2])
+        taken), the loss 1 - E(mu_o) found once; pdf 0 for a failed sample."""
+        lost_o = ms.loss_at(tab, m, wo[2])
+        p = cosine_share(lost_o, ids, m, tab)
         wi = type(wo)(type(u0)(0.0), type(u0)(0.0), type(u0)(0.0))
-        u = u0
-        cosine = False
-        if wp.static(kulla_conty):
-            if ids[m].multiscatter == MS_KULLA_CONTY and not hemisphere(ids, m):
-                p = ms.kc_probability(eo, tab, m)
-                if u0 < p:
-                    cosine = True
-                    wi = sample_cosine_hemisphere(u0 / p, u1, wo)
-                else:
-                    u = wp.min((u0 - p) / (type(p)(1.0) - p), type(p)(ONE_MINUS_EPS))  # guard: sample-kc-u
-        if not cosine:
+        if u0 < p:
+            wi = sample_cosine_hemisphere(u0 / p, u1, wo)
+        else:
+            u = wp.min((u0 - p) / (type(p)(1.0) - p), type(p)(ONE_MINUS_EPS))  # guard: sample-kc-u
             wi = lobe.sample_dir(wo, u, u1, ids, par, m, tab)
         if wi[2] <= type(u0)(0.0):  # guard: sample-ms-below (a reflection below the horizon: failed)
             return wi, wi, type(u0)(0.0)
         f, pdf = lobe.eval_pdf(ids[m].fresnel, wo, wi, lo, ids, par, m, tab)
-        f, pdf = compensate(f, pdf, eo, wi, ids, m, tab)
+        f, pdf = compensate(f, pdf, lost_o, p, wi, ids, m, tab)
         return wi, f, pdf
 
     @wp.func

@@ -22,13 +22,13 @@ table for its value; its MIS weights use :func:`approximate_pdf`, built from the
 **The table** (per material, in its row of :mod:`wpt.core.tables`): E with F = 1 at the material's
 own alpha, so nothing is interpolated in alpha, on :data:`N_MS` mu nodes adapted to alpha
 (:func:`albedo_nodes`): uniform in t = sqrt((1 + c) mu / (mu + c)), c = max(alpha, 0.02), dense
-near grazing and where Smith masking bends E (mu ~ alpha); the kernel finds the cell by the same
-formula and interpolates linearly in mu, which stays within 3e-4 of direct quadrature at every
-off-node mu for every rough lobe (roughness 0.032..1; measured worst 2.3e-4;
-tests/test_multiscatter.py). E is the
+near grazing and where Smith masking bends E (mu ~ alpha); the kernel interpolates linearly in t,
+so the cell and the weight need no search and no node positions, and stays within 6e-4 of direct
+quadrature at every off-node mu for every rough lobe (roughness 0.032..1; measured worst 5.2e-4,
+Phong and the Gaussian at the smallest roughness; tests/test_multiscatter.py). E is the
 renderer's own eval integrated in float64 (:func:`wpt.core.albedo.lobe_albedo`) and kept in
-wpt's disk cache like the plastic's coat table; E_avg is exact for the interpolant, so
-Kulla-Conty's albedo is 1 to the interpolation error.
+wpt's disk cache like the plastic's coat table; E_avg is exact for the interpolant
+(:func:`average`), so Kulla-Conty's albedo is 1 to the interpolation error.
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ import warp as wp
 
 from wpt import _warp
 from wpt.core import albedo, tables
+from wpt.core.quadrature import gauss_legendre
 from wpt.core.ndf._common import table_pos
 from wpt.core.shading import INV_PI
 from wpt.io import cache
@@ -57,7 +58,7 @@ def albedo_nodes(alpha: float) -> np.ndarray:
     """The N_MS mu nodes of a lobe's albedo table at ``alpha``: uniform in t = sqrt((1 + c) mu /
     (mu + c)), c = :func:`node_scale`, i.e. mu = c s / (1 - s) with s = t^2 / (1 + c) — dense
     near grazing (like t = sqrt(mu)) and dense where mu ~ c ~ alpha, where Smith masking bends E.
-    The kernel finds a node by the same formula (no search)."""
+    The kernel interpolates linearly in t (no search)."""
     c = node_scale(alpha)
     s = np.linspace(0.0, 1.0, N_MS) ** 2 / (1.0 + c)
     mu = c * s / (1.0 - s)
@@ -101,14 +102,30 @@ def kc_normalization(e_avg: float) -> float:
     return 1.0 / (np.pi * max(1.0 - float(e_avg), 1e-7))  # guard: ms-kc-den
 
 
+def average(alpha: float, e: np.ndarray) -> float:
+    """E_avg = 2 int_0^1 E(mu) mu dmu of the kernel's interpolant (linear in t between the nodes
+    of :func:`albedo_nodes`): 8-point Gauss-Legendre in t on every cell, exact to rounding (the
+    integrand is smooth in t within a cell)."""
+    c = node_scale(alpha)
+    x, w = gauss_legendre(8)
+    t0 = np.linspace(0.0, 1.0, N_MS)[:-1, None]
+    h = 1.0 / (N_MS - 1)
+    f = 0.5 * (x + 1.0)[None, :]
+    t = t0 + h * f
+    e_t = (1.0 - f) * e[:-1, None] + f * e[1:, None]
+    s = t * t / (1.0 + c)
+    mu = c * s / (1.0 - s)
+    dmu_dt = c * (2.0 * t / (1.0 + c)) / (1.0 - s) ** 2
+    return float(2.0 * np.sum(0.5 * h * w[None, :] * e_t * mu * dmu_dt))
+
+
 def table_columns(material, row: np.ndarray) -> np.ndarray:
     """A copy of ``row`` with the multiple-scattering columns of a rough conductor ``material``."""
-    mu, e = lobe_albedo_table(material.ndf, float(material.alpha), material.masking)
-    e_avg = albedo.average(mu, e)
+    _mu, e = lobe_albedo_table(material.ndf, float(material.alpha), material.masking)
+    e_avg = average(material.alpha, e)
     f0, f_ms = fresnel_terms(material.fresnel, material.eta, material.k, e_avg)
     row = row.copy()
-    row[tables.TAB_MS_MU : tables.TAB_MS_MU + N_MS] = mu
-    row[tables.TAB_MS_E : tables.TAB_MS_E + N_MS] = e
+    row[tables.TAB_MS_LOSS : tables.TAB_MS_LOSS + N_MS] = 1.0 - e  # the loss: no cancellation in float32
     row[tables.TAB_MS_KC] = kc_normalization(e_avg)
     row[tables.TAB_MS_C] = node_scale(material.alpha)
     row[tables.TAB_MS_F0 : tables.TAB_MS_F0 + 3] = f0
@@ -121,20 +138,19 @@ def table_columns(material, row: np.ndarray) -> np.ndarray:
 
 
 @wp.func
-def albedo_at(tab: wp.array2d(dtype=Any), m: int, mu: Any):
-    """E(mu) with F = 1, linear in mu between the row's nodes; the cell from the nodes' formula
-    (:func:`albedo_nodes`). mu outside [0, 1] takes the end's value; NaN gives E(0)."""
+def loss_at(tab: wp.array2d(dtype=Any), m: int, mu: Any):
+    """1 - E(mu) with F = 1, the energy the lobe loses, from the row's table (which holds the loss,
+    not E: near 1, E would leave float32 few digits of 1 - E). Linear in t = sqrt((1 + c) mu /
+    (mu + c)) between the nodes, which are uniform in t (:func:`albedo_nodes`), so the cell and
+    the weight follow from t alone. mu outside [0, 1] takes the end's value; NaN gives mu = 0's."""
     zero = type(mu)(0.0)
     one = type(mu)(1.0)
     c = tab[m, tables.TAB_MS_C]
     x = wp.clamp(mu, zero, one)  # guard: ms-albedo-clamp (a non-unit wo: mu_o > 1)
-    t = wp.sqrt((one + c) * x / (x + c))
-    pos = table_pos(t * type(mu)(N_MS - 1), type(mu)(N_MS - 1))  # NaN-safe: cell 0
-    i = wp.min(int(pos), N_MS - 2)
-    m0 = tab[m, tables.TAB_MS_MU + i]
-    m1 = tab[m, tables.TAB_MS_MU + i + 1]
-    f = table_pos((mu - m0) / (m1 - m0), one)  # guard: ms-albedo-pos (mu beyond the last node; NaN: 0)
-    return (one - f) * tab[m, tables.TAB_MS_E + i] + f * tab[m, tables.TAB_MS_E + i + 1]
+    pos = table_pos(wp.sqrt((one + c) * x / (x + c)) * type(mu)(N_MS - 1), type(mu)(N_MS - 1))  # NaN: 0
+    i = wp.min(int(pos), N_MS - 2)  # guard: ms-albedo-last-cell (mu = 1: the last cell's end)
+    f = pos - type(mu)(i)
+    return (one - f) * tab[m, tables.TAB_MS_LOSS + i] + f * tab[m, tables.TAB_MS_LOSS + i + 1]
 
 
 @wp.func
@@ -143,40 +159,38 @@ def _row3(tab: wp.array2d(dtype=Any), m: int, c: int, like: Any):
 
 
 @wp.func
-def turquin_scale(eo: Any, tab: wp.array2d(dtype=Any), m: int, like: Any):
-    """Turquin's RGB factor 1 + F0 (1 - E(mu_o)) / E(mu_o), from eo = E(mu_o). No lobe's E is
-    below 1 - ln 2 = 0.307 (GGX at alpha = 1, normal incidence), so the division is safe."""
-    one = type(eo)(1.0)
-    return type(like)(one, one, one) + _row3(tab, m, tables.TAB_MS_F0, like) * ((one - eo) / eo)
+def turquin_scale(lost_o: Any, tab: wp.array2d(dtype=Any), m: int, like: Any):
+    """Turquin's RGB factor 1 + F0 (1 - E(mu_o)) / E(mu_o), from lost_o = 1 - E(mu_o). No lobe's
+    E is below 1 - ln 2 = 0.307 (GGX at alpha = 1, normal incidence), so the division is safe."""
+    one = type(lost_o)(1.0)
+    return type(like)(one, one, one) + _row3(tab, m, tables.TAB_MS_F0, like) * (lost_o / (one - lost_o))
 
 
 @wp.func
-def kc_eval(eo: Any, wi: Any, tab: wp.array2d(dtype=Any), m: int):
-    """Kulla-Conty's f_ms |cos_i| (RGB), from eo = E(mu_o)."""
-    one = type(eo)(1.0)
-    ei = albedo_at(tab, m, wi[2])
-    scale = (one - eo) * (one - ei) * tab[m, tables.TAB_MS_KC] * wi[2]
+def kc_eval(lost_o: Any, wi: Any, tab: wp.array2d(dtype=Any), m: int):
+    """Kulla-Conty's f_ms |cos_i| (RGB), from lost_o = 1 - E(mu_o)."""
+    scale = lost_o * loss_at(tab, m, wi[2]) * tab[m, tables.TAB_MS_KC] * wi[2]
     return _row3(tab, m, tables.TAB_MS_FMS, wi) * scale
 
 
 @wp.func
-def kc_probability(eo: Any, tab: wp.array2d(dtype=Any), m: int):
-    """The probability of sampling Kulla-Conty's lobe (cosine-weighted) at wo, from eo = E(mu_o):
-    its share of the albedo, (1 - E) mean(F_ms) against E mean(F0) for the single-scattering lobe,
-    at most 0.9 (the single-scattering sampler keeps the highlight)."""
-    one = type(eo)(1.0)
+def kc_probability(lost_o: Any, tab: wp.array2d(dtype=Any), m: int):
+    """The probability of sampling Kulla-Conty's lobe (cosine-weighted) at wo, from lost_o =
+    1 - E(mu_o): its share of the albedo, (1 - E) mean(F_ms) against E mean(F0) for the
+    single-scattering lobe, at most 0.9 (the single-scattering sampler keeps the highlight)."""
+    one = type(lost_o)(1.0)
     f_ms = tab[m, tables.TAB_MS_FMS] + tab[m, tables.TAB_MS_FMS + 1] + tab[m, tables.TAB_MS_FMS + 2]
     f_0 = tab[m, tables.TAB_MS_F0] + tab[m, tables.TAB_MS_F0 + 1] + tab[m, tables.TAB_MS_F0 + 2]
-    w_ms = (one - eo) * f_ms
-    w_ss = eo * f_0
-    p = w_ms / wp.max(w_ms + w_ss, type(eo)(1.0e-6))  # guard: ms-kc-prob-den
-    return wp.min(p, type(eo)(0.9))
+    w_ms = lost_o * f_ms
+    w_ss = (one - lost_o) * f_0
+    p = w_ms / wp.max(w_ms + w_ss, type(lost_o)(1.0e-6))  # guard: ms-kc-prob-den
+    return wp.min(p, type(lost_o)(0.9))
 
 
 @wp.func
-def approximate_pdf(eo: Any, wi: Any, pdf_ss: Any):
-    """A deterministic density close to the random walk's (unknown) sampling density, from eo =
-    E(mu_o): the single-scattering sampler's pdf for the share E(mu_o), cosine for the rest. Only
-    MIS weights use it (both strategies the same one), so any choice leaves the estimate
-    unbiased."""
-    return eo * pdf_ss + (type(eo)(1.0) - eo) * wi[2] * type(eo)(INV_PI)
+def approximate_pdf(lost_o: Any, wi: Any, pdf_ss: Any):
+    """A deterministic density close to the random walk's (unknown) sampling density, from
+    lost_o = 1 - E(mu_o): the single-scattering sampler's pdf for the share E(mu_o), cosine for
+    the rest. Only MIS weights use it (both strategies the same one), so any choice leaves the
+    estimate unbiased."""
+    return (type(lost_o)(1.0) - lost_o) * pdf_ss + lost_o * wi[2] * type(lost_o)(INV_PI)

@@ -16,8 +16,9 @@ both sides alike.
     python benchmarks/bench_ladder.py [--spp 64] [--runs 3] [--resolution 1152x256] [--ref-spp 1024] [--pairs 3]
 
 With ``--multiscatter MODE[,MODE...]`` it measures only the cost of multiple scattering instead:
-per NDF, --pairs rounds of one render with each mode and one without (``none``), alternated, and
-prints the median per-round ratio of time per sample (mode / none).
+per NDF, --pairs rounds of one render with each mode and one without (``none``, first or last in
+turn), and prints the median per-round ratio of CPU time per sample (mode / none); with ``random-walk`` also the
+walk's mean number of bounces and time per walk per alpha.
 
 Machines are noisy: every ratio is measured within this one run.
 """
@@ -48,28 +49,31 @@ def ladder(ndf, spp, res, masking, multiscatter="none"):
 
 
 def multiscatter_cost(ndfs, modes, spp, res, pairs):
-    """Print, per NDF and mode, the median over ``pairs`` alternated rounds (every mode, then
-    ``none``) of time per sample relative to ``none``, and the samples/s of each."""
+    """Print, per NDF and mode, the median over ``pairs`` rounds of CPU time per sample relative to
+    ``none`` (each round renders every mode and ``none``, ``none`` first in even rounds and last in
+    odd ones), and the samples per CPU second of each."""
     from wpt.render.renderer import Renderer
 
-    print(f"multiple scattering: {res[0]}x{res[1]}, {spp} spp, 9 rungs r = 0.1..0.9, 2 threads, {pairs} alternated "
-          "rounds (each mode, then none); ratio = seconds per sample / none's in the same round")
-    print(f"{'ndf':9} {'mode':12} {'Msamples/s':>10} {'time/sample vs none':>20} {'per-round ratios'}")
+    print(f"multiple scattering: {res[0]}x{res[1]}, {spp} spp, 9 rungs r = 0.1..0.9, 2 threads, {pairs} rounds "
+          "(every mode and none, none first or last in turn); ratio = CPU seconds per sample / none's in the same "
+          "round (CPU time: less disturbed by other processes than wall time)")
+    print(f"{'ndf':9} {'mode':12} {'Msamples/cpu-s':>14} {'time/sample vs none':>20} {'per-round ratios'}")
     for ndf in ndfs:
         scenes = {m: ladder(ndf, spp, res, "height-correlated", m) for m in ("none", *modes)}
         for m, sc in scenes.items():  # compile (and build the tables) outside the timing
             Renderer(ladder(ndf, 1, (16, 8), "height-correlated", m))
         ratios = {m: [] for m in modes}
         speed = {m: [] for m in scenes}
-        for _ in range(pairs):
-            secs = {m: wpt_runs(scenes[m], 1, 2)["seconds"] for m in (*modes, "none")}
+        for k in range(pairs):
+            order = ("none", *modes) if k % 2 == 0 else (*modes, "none")
+            secs = {m: wpt_runs(scenes[m], 1, 2)["cpu_seconds"] for m in order}
             for m in modes:
                 ratios[m].append(secs[m] / secs["none"])
             for m in scenes:
                 speed[m].append(res[0] * res[1] * spp / secs[m])
-        print(f"{ndf:9} {'none':12} {np.median(speed['none']) / 1e6:10.3f}")
+        print(f"{ndf:9} {'none':12} {np.median(speed['none']) / 1e6:14.3f}")
         for m in modes:
-            print(f"{ndf:9} {m:12} {np.median(speed[m]) / 1e6:10.3f} {np.median(ratios[m]):19.3f}x "
+            print(f"{ndf:9} {m:12} {np.median(speed[m]) / 1e6:14.3f} {np.median(ratios[m]):19.3f}x "
                   + ", ".join(f"{x:.3f}" for x in ratios[m]))
 
 
@@ -77,16 +81,19 @@ def wpt_runs(scene, runs, threads, accel="auto"):
     """Median figures of ``runs`` full renders (kernels compiled beforehand)."""
     from wpt.render.renderer import Renderer
 
-    secs, rays, img = [], [], None
+    secs, rays, cpu, img = [], [], [], None
     for r in range(runs):
         rd = Renderer(scene, threads=threads, accel=accel)
+        c0 = time.process_time()
         rd.add_samples(0, scene.spp)
+        cpu.append(time.process_time() - c0)
         secs.append(rd.render_seconds)
         rays.append(rd.ray_count())
         img = rd.image()
     t = float(np.median(secs))
     npix = scene.camera.width * scene.camera.height
-    return {"seconds": t, "samples_per_s": npix * scene.spp / t, "rays_per_s": float(np.median(rays)) / t,
+    return {"seconds": t, "cpu_seconds": float(np.median(cpu)), "samples_per_s": npix * scene.spp / t,
+            "rays_per_s": float(np.median(rays)) / t,
             "rays_per_sample": float(np.median(rays)) / (npix * scene.spp), "image": img}
 
 
@@ -174,7 +181,12 @@ def main():
 
     _warp.init()
     if args.multiscatter is not None:
-        multiscatter_cost(ndfs, [m for m in args.multiscatter.split(",") if m != "none"], args.spp, res, args.pairs)
+        modes = [m for m in args.multiscatter.split(",") if m != "none"]
+        multiscatter_cost(ndfs, modes, args.spp, res, args.pairs)
+        if "random-walk" in modes:
+            from bench_walk import walk_lengths  # benchmarks/bench_walk.py
+
+            walk_lengths([n for n in ndfs if n in ("beckmann", "trowbridge_reitz", "ggx")])
         return
     try:
         import mitsuba  # noqa: F401

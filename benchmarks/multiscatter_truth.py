@@ -46,13 +46,13 @@ def sampled(b, mu, n, seed):
 
 
 def albedo_errors(ndf, alpha, n):
-    """Worst |relative error| over mu_o and channels of each mode's albedo, and the worst
-    standard error of that difference."""
+    """(worst relative error over mu_o and channels, its standard error, the mu_o and channel
+    where it is) of each mode's albedo."""
     walk = brdf(ndf, alpha, "random-walk")
     out = {}
     for mode in MODES:
         b = brdf(ndf, alpha, mode)
-        worst, se = 0.0, 0.0
+        worst, se, where = 0.0, 0.0, ""
         for k, mu in enumerate(MUS):
             _, ww = sampled(walk, mu, n, 10 + k)
             _, wm = sampled(b, mu, n, 20 + k)
@@ -61,8 +61,8 @@ def albedo_errors(ndf, alpha, n):
             s = np.sqrt(ww.var(axis=0) / n + wm.var(axis=0) / n) / ew
             i = int(np.argmax(np.abs(err)))
             if abs(err[i]) > abs(worst):
-                worst, se = float(err[i]), float(s[i])
-        out[mode] = (worst, se)
+                worst, se, where = float(err[i]), float(s[i]), f"{mu:g} {'RGB'[i]}"
+        out[mode] = (worst, se, where)
     return out
 
 
@@ -110,15 +110,18 @@ def main():
     ap.add_argument("--spp", type=int, default=256, help="Samples per pixel of the ladder renders.")
     ap.add_argument("--resolution", default="576x128")
     ap.add_argument("--no-render", action="store_true", help="Skip the ladder table.")
+    ap.add_argument("--albedo-only", action="store_true", help="Print the albedo table only.")
     args = ap.parse_args()
     res = tuple(int(x) for x in args.resolution.split("x"))
 
     print(f"albedo with gold's Fresnel: worst relative error over mu_o in {MUS} and RGB, {args.walks} samples each")
-    print(f"{'ndf':9} {'alpha':>5} " + " ".join(f"{m:>22}" for m in MODES))
+    print(f"{'ndf':9} {'alpha':>5} " + " ".join(f"{m + ' (mu_o, channel)':>32}" for m in MODES))
     for ndf in NDFS:
         for a in ALPHAS:
             e = albedo_errors(ndf, a, args.walks)
-            print(f"{ndf:9} {a:5.2f} " + " ".join(f"{e[m][0]:+13.4f} ± {e[m][1]:.4f}" for m in MODES))
+            print(f"{ndf:9} {a:5.2f} " + " ".join(f"{e[m][0]:+13.4f} ± {e[m][1]:.4f} ({e[m][2]:>5})" for m in MODES))
+    if args.albedo_only:
+        return
     for mu in (0.5, 0.1):
         print(f"\nlobe at mu_o = {mu} (gold, green): L1 distance of the binned reflected energy to the walk's")
         print(f"{'ndf':9} {'alpha':>5} " + " ".join(f"{m:>12}" for m in MODES) + f" {'noise':>8}")

@@ -229,3 +229,20 @@ def test_energy_holds_the_command_its_table_and_figure():
     text = read("docs/energy.md")
     assert "wpt albedo --masking height-correlated" in text and "| ggx | separable | 0.8795 |" in text
     assert "(figures/albedo_all_hc.png)" in text and figure_is_small("albedo_all_hc")
+
+
+def test_energy_describes_every_multiscatter_mode_and_names_real_tests():
+    import re
+
+    from wpt import names
+
+    text = read("docs/energy.md")
+    for mode in names.MULTISCATTER:
+        assert f"| `{mode}` |" in text, mode
+    assert "python benchmarks/multiscatter_truth.py" in text
+    assert (ROOT / "benchmarks" / "multiscatter_truth.py").is_file()
+    sources = "".join(p.read_text() for p in (ROOT / "tests").glob("test_*.py"))
+    for name in re.findall(r"`(test_[a-z0-9_]+)`", text):
+        assert f"def {name}(" in sources, name
+    sheet = re.search(r"\(figures/(sheet_[^)]*_ms-all_[^)]*)\.png\)", text)
+    assert sheet and figure_is_small(sheet.group(1)), "the contact sheet of the four modes"

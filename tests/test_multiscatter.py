@@ -355,6 +355,7 @@ def test_render_one_image_per_mode_and_a_sheet(tmp_path, capsys, fake_render):  
     (["--multiscatter", "random-walk", "--ndf", "phong"], ("random-walk", "'phong'", "ggx", "beckmann")),
     (["--multiscatter", "random-walk", "--masking", "separable"], ("random-walk", "height-correlated")),
     (["--multiscatter", "turquin,"], ("empty name",)),
+    (["--multiscatter", "all", "--rows", "plastic"], ("--multiscatter 'all'", "no conductor")),
 ])
 def test_render_rejects_bad_modes(tmp_path, capsys, fake_render, argv, words):  # noqa: F811 (the fixture)
     rc, out, err = run(["render", *argv, *TINY_ARGS, "--out", str(tmp_path / "o")], capsys)

@@ -142,6 +142,9 @@ def _plan(args) -> tuple[list, dict]:
                     args.scene, ndf=n, roughness=roughness, material=args.material, rows=rows,
                     sampler=args.sampler, masking=args.masking, spp=args.spp, seed=args.seed, multiscatter=mode,
                 ))
+    if modes is not None and modes != ["none"] and not any(m.kind == "conductor" for m in scenes[0].materials):
+        raise WptError(f"--multiscatter {args.multiscatter!r}: the scene has no conductor (the modes apply to "
+                       "conductors; the plastic coat keeps its single-scattering lobe)")
     first = scenes[0]
     if first.ladder is not None:
         material = ",".join(unique(sc.ladder_row_materials(first)))

@@ -19,8 +19,9 @@ restore it from E alone:
 The third mode, the random walk (Heitz et al. 2016, :mod:`wpt.core.bsdf.random_walk`), needs no
 table for its value; its MIS weights use :func:`approximate_pdf`, built from the same table.
 
-**The table** (per material, in its row of :mod:`wpt.core.tables`): E with F = 1 at the material's
-own alpha, so nothing is interpolated in alpha, on :data:`N_MS` mu nodes adapted to alpha
+**The table** (per material, in its row of :mod:`wpt.core.tables`): the loss 1 - E, E with F = 1
+at the material's own alpha (so nothing is interpolated in alpha; the loss rather than E because
+near E = 1 float32 keeps few digits of 1 - E), on :data:`N_MS` mu nodes adapted to alpha
 (:func:`albedo_nodes`): uniform in t = sqrt((1 + c) mu / (mu + c)), c = max(alpha, 0.02), dense
 near grazing and where Smith masking bends E (mu ~ alpha); the kernel interpolates linearly in t,
 so the cell and the weight need no search and no node positions, and stays within 6e-4 of direct

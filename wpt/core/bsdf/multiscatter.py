@@ -41,8 +41,8 @@ import warp as wp
 
 from wpt import _warp
 from wpt.core import albedo, tables
-from wpt.core.quadrature import gauss_legendre
 from wpt.core.ndf._common import table_pos
+from wpt.core.quadrature import gauss_legendre
 from wpt.core.shading import INV_PI
 from wpt.io import cache
 

@@ -441,12 +441,12 @@ GUARD_CASES: dict[str, list[Case]] = {
                                  "not at cot; a unit normal", lambda: sample("beckmann", unit(2e-5, 0, 1), (1.0, 0.5),
                                                                              1.0, "vndf"), is_unit)],
     "beckmann-vndf-azimuth": [Case("wo = +z (sin = 0): the azimuth defaults to (1, 0), no 0/0",
-                                   lambda: sample("beckmann", Z, (0.3, 0.7), 0.5, "vndf"), is_unit)],
-    "beckmann-any-azimuth": [
-        Case("any-direction sampler, w = +z (sin = 0): the azimuth defaults to (1, 0); unit normals above the horizon",
-             lambda: __import__("test_random_walk").run(
-                 "visible", "beckmann", 0.5, np.tile(Z, (16, 1)), precision="float32")[0],
-             lambda v: all(is_unit(m) and m[2] > 0 for m in v))],
+                                   lambda: sample("beckmann", Z, (0.3, 0.7), 0.5, "vndf"), is_unit),
+                              Case("any-direction sampler, w = +z (sin = 0): the azimuth defaults to (1, 0); unit "
+                                   "normals above the horizon",
+                                   lambda: __import__("test_random_walk").run(
+                                       "visible", "beckmann", 0.5, np.tile(Z, (16, 1)), precision="float32")[0],
+                                   lambda v: all(is_unit(m) and m[2] > 0 for m in v))],
     "beckmann-any-cot-max": [
         Case("any-direction sampler, w = -z and 1e-9 from it (|cot| >= 2e9, clamped to 1e8): the horizon normals "
              "facing +x, slope 1e8 alpha, unit in float32",

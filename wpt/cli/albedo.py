@@ -34,14 +34,9 @@ def add_parser(subparsers, formatter_class):
 
 def _maskings(text: str) -> list[str]:
     from wpt import names
-    from wpt.cli.flags import parse_list
+    from wpt.cli.flags import parse_choices
 
-    if text.strip() == "all":
-        return list(names.MASKINGS)
-    out = parse_list(text, "masking")
-    for m in out:
-        names.check("masking", m, names.MASKINGS)
-    return out
+    return parse_choices(text, "masking", names.MASKINGS)
 
 
 def run(args) -> int:

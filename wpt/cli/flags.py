@@ -66,25 +66,24 @@ def parse_list(text: str, what: str) -> list[str]:
 
 
 def parse_ndfs(text: str) -> list[str]:
-    from wpt import scene as sc
+    """``NAME[,NAME...]`` of NDFs, or ``all``."""
+    return parse_choices(text, "NDF", names.NDFS)
 
-    names = sc.ndf_names()
+
+def parse_choices(text: str, what: str, allowed) -> list[str]:
+    """``NAME[,NAME...]`` of names in ``allowed`` (the one message for an unknown ``what``), or
+    ``all`` (every one, in ``allowed``'s order)."""
     if text.strip() == "all":
-        return list(names)
-    ndfs = parse_list(text, "NDF")
-    for n in ndfs:
-        sc.check_ndf(n)
-    return ndfs
+        return list(allowed)
+    chosen = parse_list(text, what)
+    for n in chosen:
+        names.check(what, n, allowed)
+    return chosen
 
 
 def parse_multiscatter(text: str) -> list[str]:
     """``MODE[,MODE...]`` or ``all`` (every mode, in :data:`wpt.names.MULTISCATTER` order)."""
-    if text.strip() == "all":
-        return list(names.MULTISCATTER)
-    modes = parse_list(text, "multiscatter")
-    for m in modes:
-        names.check("multiscatter mode", m, names.MULTISCATTER)
-    return modes
+    return parse_choices(text, "multiscatter mode", names.MULTISCATTER)
 
 
 def check_out_dir(out: Path) -> None:

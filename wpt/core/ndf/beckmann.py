@@ -366,17 +366,24 @@ def _visible_slopes_11(cos_t: Any, sin_t: Any, u1: Any, u2: Any, tab: wp.array2d
 
 
 @wp.func
-def sample_vndf(wo: Any, u1: Any, u2: Any, alpha: Any, tab: wp.array2d(dtype=Any), row: int):
-    zero = type(alpha)(0.0)
-    one = type(alpha)(1.0)
-    a = clamp_alpha(alpha)
-    ws = wp.normalize(type(wo)(a * wo[0], a * wo[1], wp.abs(wo[2])))
+def _polar(ws: Any):
+    """(sin theta, cos phi, sin phi) of a unit direction; the azimuth (1, 0) at the pole."""
+    zero = type(ws[0])(0.0)
     sin_t = wp.sqrt(sin2_theta(ws))
-    cos_phi = one
+    cos_phi = type(ws[0])(1.0)
     sin_phi = zero
     if sin_t > zero:  # guard: beckmann-vndf-azimuth
         cos_phi = ws[0] / sin_t
         sin_phi = ws[1] / sin_t
+    return sin_t, cos_phi, sin_phi
+
+
+@wp.func
+def sample_vndf(wo: Any, u1: Any, u2: Any, alpha: Any, tab: wp.array2d(dtype=Any), row: int):
+    one = type(alpha)(1.0)
+    a = clamp_alpha(alpha)
+    ws = wp.normalize(type(wo)(a * wo[0], a * wo[1], wp.abs(wo[2])))
+    sin_t, cos_phi, sin_phi = _polar(ws)
     sx, sy = _visible_slopes_11(ws[2], sin_t, u1, u2, tab, row)
     # rotate into wo's azimuth and unstretch
     tx = (cos_phi * sx - sin_phi * sy) * a
@@ -448,12 +455,7 @@ def sample_visible_any(w: Any, state: wp.uint32, alpha: Any, tab: wp.array2d(dty
     one = type(alpha)(1.0)
     a = clamp_alpha(alpha)
     ws = wp.normalize(type(w)(a * w[0], a * w[1], w[2]))
-    sin_t = wp.sqrt(sin2_theta(ws))
-    cos_phi = one
-    sin_phi = zero
-    if sin_t > zero:  # guard: beckmann-any-azimuth
-        cos_phi = ws[0] / sin_t
-        sin_phi = ws[1] / sin_t
+    sin_t, cos_phi, sin_phi = _polar(ws)
     cot_max = type(alpha)(BV_COT_MAX)
     c = wp.where(ws[2] < zero, -cot_max, cot_max)
     if sin_t * cot_max > wp.abs(ws[2]):  # guard: beckmann-any-cot-max (|cot| > 1e8, the poles too: clamped)

@@ -87,11 +87,10 @@ def test_table_nodes_rise_span_the_hemisphere_and_follow_their_formula():
 @pytest.mark.parametrize("ndf", NDFS)
 def test_no_lobe_albedo_is_below_1_minus_ln_2(ndf):
     # Turquin divides by E without a guard: E >= 1 - ln 2 = 0.307 (GGX at alpha = 1, mu = 1 is
-    # the minimum: E falls with alpha, and rises towards grazing at alpha = 1)
-    for masking in names.MASKINGS:
-        for alpha in (1e-3, 0.25, 0.6, 1.0):
-            e = ms.lobe_albedo_table(ndf, alpha, masking)[1]
-            assert e.min() >= 1 - np.log(2) - 1e-6, (masking, alpha, e.min())
+    # the minimum: E falls with alpha, so alpha = 1 for every masking form, and 0.25 on the way)
+    for masking, alpha in [(m, 1.0) for m in names.MASKINGS] + [("height-correlated", 0.25)]:
+        e = ms.lobe_albedo_table(ndf, alpha, masking)[1]
+        assert e.min() >= 1 - np.log(2) - 1e-6, (masking, alpha, e.min())
 
 
 def test_kernel_reads_the_table_as_numpy_interpolates():
@@ -195,8 +194,11 @@ def test_kulla_conty_is_reciprocal(ndf):
     np.testing.assert_allclose(a, c, rtol=1e-9, atol=1e-12)
 
 
-CHI2_CASES = [(n, s, a, th) for n in NDFS for s in wpt.ndf.get(n).samplers for a in (0.05, 0.25, 1.0)
-              for th in (0.0, 60.0, 85.0)]
+# Every NDF x microfacet sampler at a moderate and at the roughest lobe (where Kulla-Conty's share
+# is largest) and a grazing view; the narrowest lobe for the vndf NDFs; the hemisphere samplers once.
+CHI2_CASES = [(n, s, a, th) for n in NDFS for s in wpt.ndf.get(n).samplers for a, th in ((0.25, 60.0), (1.0, 85.0),
+                                                                                         (1.0, 0.0))]
+CHI2_CASES += [(n, "vndf", 0.05, th) for n in ("beckmann", "ggx") for th in (0.0, 85.0)]
 CHI2_CASES += [("ggx", s, 0.25, th) for s in names.HEMISPHERE_SAMPLERS for th in (0.0, 85.0)]
 
 

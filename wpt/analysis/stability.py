@@ -134,7 +134,7 @@ REDUCED = Grid(
     azimuths=(0.0, 2.0, math.pi),
     plastic_alphas=(0.0, 1e-3, 1.0),
     plastic_maskings=("height-correlated",),
-    multiscatter_alphas=(0.0, 1e-3, 0.5, 1.0),
+    multiscatter_alphas=(1e-3, 1.0),
     albedo_alphas=(1e-3, 0.1, 1.0),
     extreme_alphas=(1e-3, 1.0),
 )

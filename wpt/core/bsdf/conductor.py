@@ -86,8 +86,9 @@ def make(lobe, multiscatter=("none",)) -> KindFunctions:
                 lost_o = ms.loss_at(tab, m, wo[2])
                 if wp.static(walk is not None):
                     if ids[m].multiscatter == MS_RANDOM_WALK:
-                        return wp.static(walk.eval)(wo, wi, lo, seed, max_order, ids, par, m, tab), \
-                            ms.approximate_pdf(lost_o, wi, pdf)
+                        # the single scattering is f, at hand: the walk adds the orders >= 2
+                        f = f + wp.static(walk.multiple)(wo, wi, seed, max_order, ids, par, m, tab)
+                        return f, ms.approximate_pdf(lost_o, wi, pdf)
                 f, pdf = compensate(f, pdf, lost_o, cosine_share(lost_o, ids, m, tab), wi, ids, m, tab)
         return f, pdf
 

@@ -83,11 +83,14 @@ class Walk(NamedTuple):
       cut after ``max_order`` bounces returns (0, 0, max_order + 1), a non-finite one (0, 0, order);
     - ``eval(wo, wi, lo, seed, max_order, ids, par, m, tab) -> f(wo, wi) cos_i`` (RGB), an unbiased
       estimate of orders 1 .. max_order (order 1 exact), ``lo`` = Lambda(wo) (the lobe's
-      ``lambda_o``); 0 for max_order < 1.
+      ``lambda_o``); 0 for max_order < 1;
+    - ``multiple(wo, wi, seed, max_order, ids, par, m, tab)``: its orders 2 .. max_order alone (for
+      a caller that has the single-scattering eval at hand).
     """
 
     sample: Any
     eval: Any
+    multiple: Any
 
 
 def visible_dispatch(ndfs):
@@ -222,8 +225,9 @@ def make_walk(lobe, ndfs) -> Walk:
         return none, none, max_order + 1
 
     @wp.func
-    def walk_eval(wo: Any, wi: Any, lo: Any, seed: int, max_order: int, ids: wp.array(dtype=MaterialIds),
-                  par: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
+    def walk_multiple(wo: Any, wi: Any, seed: int, max_order: int, ids: wp.array(dtype=MaterialIds),
+                      par: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
+        """Orders 2 .. max_order of f(wo, wi) cos_i (RGB), the stochastic part of ``eval``."""
         zero = type(wo[0])(0.0)
         one = type(wo[0])(1.0)
         res = type(wo)(zero, zero, zero)
@@ -231,7 +235,6 @@ def make_walk(lobe, ndfs) -> Walk:
         if max_order < 1 or not supported(ndf) or not (wo[2] > zero and wi[2] > zero):  # guard: walk-eval-domain
             return res
         mode = ids[m].fresnel
-        res, _pdf = lobe.eval_pdf(mode, wo, wi, lo, ids, par, m, tab)
         alpha = par[m, P_ALPHA]
         lam_i = lambda_any(ndf, wi, alpha, tab, m)
         state = wp.rand_init(seed)
@@ -254,4 +257,13 @@ def make_walk(lobe, ndfs) -> Walk:
             wr = reflect(-wr, wm)
         return res
 
-    return Walk(walk_sample, walk_eval)
+    @wp.func
+    def walk_eval(wo: Any, wi: Any, lo: Any, seed: int, max_order: int, ids: wp.array(dtype=MaterialIds),
+                  par: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
+        zero = type(wo[0])(0.0)
+        if max_order < 1 or not supported(ids[m].ndf) or not (wo[2] > zero and wi[2] > zero):
+            return type(wo)(zero, zero, zero)
+        single, _pdf = lobe.eval_pdf(ids[m].fresnel, wo, wi, lo, ids, par, m, tab)
+        return single + walk_multiple(wo, wi, seed, max_order, ids, par, m, tab)
+
+    return Walk(walk_sample, walk_eval, walk_multiple)

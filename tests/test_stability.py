@@ -585,10 +585,12 @@ GUARD_CASES: dict[str, list[Case]] = {
     "ms-kc-den": [Case("E_avg = 1 (no loss): the normalization is 1e7 / pi, finite",
                        lambda: wpt.core.bsdf.multiscatter.kc_normalization(1.0),
                        lambda v: np.isfinite(v) and v == 1.0 / (math.pi * 1e-7))],
-    "ms-kc-prob-den": [Case("eta = 1, k = 0 (F = 0 everywhere): 0/1e-6, finite samples of weight ~0",
-                            lambda: [bsdf_sample(_ms_brdf("kulla-conty", eta=(1, 1, 1), k=(0, 0, 0)),
-                                                 unit(0.6, 0, 0.8), (u, 0.3)) for u in (0.05, 0.5, 0.95)],
-                            lambda ss: all((valid_sample(s) and np.all(s[1] < 1e-30)) or failed(s) for s in ss))],
+    "ms-kc-ratio": [Case("eta = 1, k = 0 (F = 0 everywhere): the sampling ratio is 1, finite samples of weight ~0",
+                         lambda: (wpt.core.bsdf.multiscatter.share_ratio(np.zeros(3), np.zeros(3)),
+                                  [bsdf_sample(_ms_brdf("kulla-conty", eta=(1, 1, 1), k=(0, 0, 0)), unit(0.6, 0, 0.8),
+                                               (u, 0.3)) for u in (0.05, 0.5, 0.95)]),
+                         lambda r: r[0] == 1.0 and all((valid_sample(s) and np.all(s[1] < 1e-30)) or failed(s)
+                                                       for s in r[1]))],
     "sample-kc-u": [Case("u0 = 1 - 2^-24 above the cosine branch: (u0 - p)/(1 - p) kept below 1",
                          lambda: [bsdf_sample(_ms_brdf("kulla-conty", alpha=a), unit(0.6, 0, 0.8), (BELOW_ONE, 0.5))
                                   for a in (0.3, 0.6, 1.0)],

@@ -25,6 +25,7 @@ columns         used by     content
 ``TAB_MS_KC``   conductor   1 / (pi (1 - E_avg)), E_avg = 2 int E(mu) mu dmu (Kulla-Conty's normalization)
 ``TAB_MS_F0``   conductor   RGB Fresnel at normal incidence (Turquin's scale)
 ``TAB_MS_FMS``  conductor   RGB F_avg^2 E_avg / (1 - F_avg (1 - E_avg)) (Kulla-Conty's Fresnel term)
+``TAB_MS_RATIO`` conductor  mean(F0) / mean(F_ms), Kulla-Conty's sampling weights
 ==============  ==========  ===============================================================
 
 Accuracy (checked by the test suite through the Warp functions): K(m) and the CDF cells come
@@ -64,7 +65,8 @@ TAB_MS_KC = TAB_MS_LOSS + N_MS
 TAB_MS_C = TAB_MS_KC + 1
 TAB_MS_F0 = TAB_MS_C + 1
 TAB_MS_FMS = TAB_MS_F0 + 3
-TAB_WIDTH = TAB_MS_FMS + 3
+TAB_MS_RATIO = TAB_MS_FMS + 3
+TAB_WIDTH = TAB_MS_RATIO + 1
 
 def es_grid() -> np.ndarray:
     """The mu nodes of the plastic coat-albedo table: (j/(N_ES - 1))^2, dense near grazing, where

@@ -120,6 +120,13 @@ def average(alpha: float, e: np.ndarray) -> float:
     return float(2.0 * np.sum(0.5 * h * w[None, :] * e_t * mu * dmu_dt))
 
 
+def share_ratio(f0: np.ndarray, f_ms: np.ndarray) -> float:
+    """mean(F0) / mean(F_ms), the weight of single against multiple scattering in
+    :func:`kc_probability`, both means at least 1e-6 so that it is finite and > 0 (a conductor
+    that reflects nothing, F = 0, gets 1: its lobes are 0 whichever is sampled)."""
+    return max(float(np.mean(f0)), 1e-6) / max(float(np.mean(f_ms)), 1e-6)  # guard: ms-kc-ratio
+
+
 def table_columns(material, row: np.ndarray) -> np.ndarray:
     """A copy of ``row`` with the multiple-scattering columns of a rough conductor ``material``."""
     _mu, e = lobe_albedo_table(material.ndf, float(material.alpha), material.masking)
@@ -131,6 +138,7 @@ def table_columns(material, row: np.ndarray) -> np.ndarray:
     row[tables.TAB_MS_C] = node_scale(material.alpha)
     row[tables.TAB_MS_F0 : tables.TAB_MS_F0 + 3] = f0
     row[tables.TAB_MS_FMS : tables.TAB_MS_FMS + 3] = f_ms
+    row[tables.TAB_MS_RATIO] = share_ratio(f0, f_ms)
     return row
 
 
@@ -178,13 +186,12 @@ def kc_eval(lost_o: Any, wi: Any, tab: wp.array2d(dtype=Any), m: int):
 def kc_probability(lost_o: Any, tab: wp.array2d(dtype=Any), m: int):
     """The probability of sampling Kulla-Conty's lobe (cosine-weighted) at wo, from lost_o =
     1 - E(mu_o): its share of the albedo, (1 - E) mean(F_ms) against E mean(F0) for the
-    single-scattering lobe, at most 0.9 (the single-scattering sampler keeps the highlight)."""
+    single-scattering lobe, i.e. lost / (lost + (1 - lost) r) with the row's r = mean(F0) /
+    mean(F_ms) (:func:`share_ratio`), at most 0.9 (the single-scattering sampler keeps the
+    highlight)."""
     one = type(lost_o)(1.0)
-    f_ms = tab[m, tables.TAB_MS_FMS] + tab[m, tables.TAB_MS_FMS + 1] + tab[m, tables.TAB_MS_FMS + 2]
-    f_0 = tab[m, tables.TAB_MS_F0] + tab[m, tables.TAB_MS_F0 + 1] + tab[m, tables.TAB_MS_F0 + 2]
-    w_ms = lost_o * f_ms
-    w_ss = (one - lost_o) * f_0
-    p = w_ms / wp.max(w_ms + w_ss, type(lost_o)(1.0e-6))  # guard: ms-kc-prob-den
+    # r > 0 (share_ratio), so the denominator is at least min(1, r)
+    p = lost_o / (lost_o + (one - lost_o) * tab[m, tables.TAB_MS_RATIO])
     return wp.min(p, type(lost_o)(0.9))
 
 

@@ -73,6 +73,38 @@ CONDUCTORS: dict[str, tuple[Vec3, Vec3]] = {
 
 PRECISIONS: tuple[str, ...] = ("float32", "float64")
 
+#: Microfacet alpha below which a lobe is a delta (mirror) lobe, as pbrt-v4's
+#: ``EffectivelySmooth`` (alpha < 1e-3; for an anisotropic material the geometric mean
+#: sqrt(alpha_x alpha_y) decides).
+DELTA_ALPHA = 1.0e-3
+
+
+def anisotropic_ndfs() -> tuple[str, ...]:
+    """The NDFs with anisotropic roughness: the stretch-invariant ones (a visible-normal sampler
+    marks them here: Beckmann, Trowbridge-Reitz, GGX; see :mod:`wpt.core.bsdf.anisotropic`)."""
+    return tuple(n for n, e in NDFS.items() if e.vndf)
+
+
+#: sqrt(1 - 0.9): Burley's aspect at anisotropy 1, so alpha_x <= alpha / ANISOTROPY_ASPECT_MIN
+ANISOTROPY_ASPECT_MIN = 0.1**0.5
+
+
+def check_anisotropic_multiscatter(mode: str, where: str = "anisotropy") -> str:
+    """``mode`` if it works with anisotropic roughness (all but the random walk, whose phase
+    function is isotropic here)."""
+    if mode == "random-walk":
+        raise WptError(f"{where}: multiscatter 'random-walk' is isotropic only (choose from: none, turquin, "
+                       "kulla-conty with anisotropy)")
+    return mode
+
+
+def check_anisotropic(ndf: str, where: str = "anisotropy") -> str:
+    """``ndf`` if it supports anisotropic roughness, else the one error naming those that do."""
+    if ndf not in anisotropic_ndfs():
+        raise WptError(f"{where}: NDF {ndf!r} has no anisotropic form (anisotropy is available for "
+                       f"{', '.join(anisotropic_ndfs())})")
+    return ndf
+
 
 def check(what: str, value, allowed) -> str:
     """``value`` if it is one of ``allowed``, else the one message for an unknown name."""

@@ -560,19 +560,32 @@ def _roots(child: np.ndarray, node0: np.ndarray) -> np.ndarray:
     return np.where(used.sum(axis=1) == 1, ch[np.arange(len(ch)), np.argmax(used, axis=1)], 0).astype(np.int32)
 
 
+def _same_extra(a, b) -> bool:
+    """Whether two meshes' per-vertex extra data agree (to 1e-5 of their size), None with None."""
+    if a is None or b is None:
+        return a is None and b is None
+    if a.shape != b.shape:
+        return False
+    return bool(np.max(np.abs(a - b), initial=0.0) <= 1e-5 * max(float(np.abs(a).max(initial=0.0)), 1e-30))
+
+
 def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None, convex_fn=None,
           walk_fn=None) -> SceneAccel:
     """Build the two-level BVH for meshes given as (vertices (V, 3), faces (F, 3)) in world space,
     whose faces are numbered consecutively in the given order (global face index = running sum).
 
     Meshes with the same faces and the same vertices up to a translation (to 1e-6 of their
-    size) become instances of one bottom-level BVH.
+    size) become instances of one bottom-level BVH. A mesh given as (vertices, faces, extra)
+    shares only with meshes whose ``extra`` per-vertex data (the shading tangents) agree too.
     """
     t0 = time.perf_counter()
     blas_keys: list[tuple[np.ndarray, np.ndarray]] = []  # (local vertices, faces)
+    blas_extra: list = []
     blas_of: list[int] = []
     offsets = []
-    for v, f in meshes:
+    for mesh in meshes:
+        v, f = mesh[0], mesh[1]
+        extra = None if len(mesh) < 3 or mesh[2] is None else np.asarray(mesh[2], float)
         v = np.asarray(v, float)
         f = np.asarray(f, np.int64)
         c = 0.5 * (v.min(axis=0) + v.max(axis=0)) if len(v) else np.zeros(3)
@@ -581,11 +594,12 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None, convex
         found = -1
         for j, (lv, lf) in enumerate(blas_keys):
             if lf.shape == f.shape and lv.shape == local.shape and np.array_equal(lf, f):
-                if np.max(np.abs(lv - local)) <= 1e-6 * scale:
+                if np.max(np.abs(lv - local)) <= 1e-6 * scale and _same_extra(blas_extra[j], extra):
                     found = j
                     break
         if found < 0:
             blas_keys.append((local, f))
+            blas_extra.append(extra)
             found = len(blas_keys) - 1
         blas_of.append(found)
         offsets.append(c)
@@ -625,9 +639,9 @@ def build(meshes: list[tuple[np.ndarray, np.ndarray]], blas_builder=None, convex
         walks.append(w)
     cmap0 = np.cumsum([0] + [len(w["cmap"]) for w in walks])[:-1]
 
-    face0 = np.concatenate([[0], np.cumsum([len(f) for _, f in meshes])])[:-1]
-    inst_lo = np.asarray([np.asarray(v, float).min(axis=0) for v, _ in meshes]).reshape(-1, 3)
-    inst_hi = np.asarray([np.asarray(v, float).max(axis=0) for v, _ in meshes]).reshape(-1, 3)
+    face0 = np.concatenate([[0], np.cumsum([len(f) for _, f, *_x in meshes])])[:-1]
+    inst_lo = np.asarray([np.asarray(v, float).min(axis=0) for v, *_x in meshes]).reshape(-1, 3)
+    inst_hi = np.asarray([np.asarray(v, float).max(axis=0) for v, *_x in meshes]).reshape(-1, 3)
     # top level: a BVH over the instance boxes, instances stored in its leaf order
     tlas = collapse(build_bvh_binned(inst_lo, inst_hi, 1))
     # one stack holds the top level's entries, one leaf's instance markers and an instance's

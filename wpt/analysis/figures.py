@@ -20,7 +20,7 @@ import numpy as np
 
 from wpt import scene as sc
 from wpt.errors import WptError
-from wpt.names import NDFS
+from wpt.names import DELTA_ALPHA, NDFS
 
 #: NDFs whose article ("unnormalized") forms ``wpt curves --unnormalized`` adds.
 UNNORMALIZED = ("phong", "gaussian")
@@ -39,7 +39,7 @@ def parse_single_roughness(text: str, what: str = "roughness") -> float:
     if len(values) != 1:
         raise WptError(f"{what} {text!r}: give one value (e.g. 0.5)")
     r = values[0]
-    delta_alpha = 1.0e-3  # wpt.core.shading.DELTA_ALPHA (not imported: that module imports Warp)
+    delta_alpha = DELTA_ALPHA
     if r * r < delta_alpha:
         raise WptError(
             f"{what} {r!r} gives alpha = r^2 = {r * r:.3g} < {delta_alpha:g}, which the renderer treats as a "

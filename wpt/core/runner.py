@@ -25,8 +25,9 @@ from wpt.core.ndf import NDFS, REGISTRY, table_row
 from wpt.errors import WptError
 from wpt.names import MULTISCATTER, SAMPLERS
 
-_FNS = make_bsdf([REGISTRY[n] for n in NDFS], multiscatter=MULTISCATTER)
+_FNS = make_bsdf([REGISTRY[n] for n in NDFS], multiscatter=MULTISCATTER, anisotropic=True)
 _ndf_d, _ndf_lambda, _ndf_sample, _ndf_pdf = _FNS.lobe.d, _FNS.lobe.smith_lambda, _FNS.lobe.sample_wm, _FNS.lobe.pdf_wm
+_STRETCHED = _FNS.lobe.stretched
 
 wp.set_module_options({"enable_backward": False})
 
@@ -40,6 +41,7 @@ def ndf_kernel(
     ndf: int,
     sampler: int,
     alpha: Any,
+    alpha_y: Any,
     a: wp.array(dtype=Any),
     b: wp.array(dtype=Any),
     u: wp.array(dtype=Any),
@@ -51,6 +53,20 @@ def ndf_kernel(
     zero = type(alpha)(0.0)
     one = type(alpha)(1.0)
     if op == -1 - _warp.SOURCE_TAG:  # never true (ops are small); folds the sources into the module hash
+        return
+    if alpha_y >= zero:  # anisotropic: alpha is alpha_x (wpt.core.bsdf.anisotropic)
+        if op == 0:
+            out_s[i] = _STRETCHED.d(ndf, a[i], alpha, alpha_y, tab, 0)
+        elif op == 1 or op == 2:
+            lam = _STRETCHED.smith_lambda(ndf, a[i], alpha, alpha_y, tab, 0)
+            g = zero
+            if wp.dot(a[i], b[i]) > zero:
+                g = one / (one + lam)
+            out_s[i] = wp.where(op == 1, lam, g)
+        elif op == 3:
+            out_v[i] = _STRETCHED.sample_wm(ndf, sampler, a[i], u[i][0], u[i][1], alpha, alpha_y, tab, 0)
+        else:
+            out_s[i] = _STRETCHED.pdf_wm(ndf, sampler, a[i], b[i], alpha, alpha_y, tab, 0)
         return
     if op == 0:
         out_s[i] = _ndf_d(ndf, a[i], alpha, tab, 0)
@@ -106,7 +122,7 @@ _TYPES = {"float32": (wp.float32, wp.vec3f, wp.vec2f, np.float32), "float64": (w
 for _f, _v3, _v2, _ in _TYPES.values():
     wp.overload(
         ndf_kernel,
-        {"alpha": _f, "a": wp.array(dtype=_v3), "b": wp.array(dtype=_v3), "u": wp.array(dtype=_v2),
+        {"alpha": _f, "alpha_y": _f, "a": wp.array(dtype=_v3), "b": wp.array(dtype=_v3), "u": wp.array(dtype=_v2),
          "tab": wp.array2d(dtype=_f), "out_v": wp.array(dtype=_v3), "out_s": wp.array(dtype=_f)},
     )
     wp.overload(
@@ -203,8 +219,9 @@ def _count(*xs):
     raise ValueError("no input arrays")
 
 
-def run_ndf(op, ndf, alpha, a, b, u, sampler, precision):
-    """Run one NDF function on arrays; returns (N,) or (N, 3) numpy arrays."""
+def run_ndf(op, ndf, alpha, a, b, u, sampler, precision, alpha_y=None):
+    """Run one NDF function on arrays; returns (N,) or (N, 3) numpy arrays. With ``alpha_y`` the
+    anisotropic (stretched) function, ``alpha`` being alpha_x."""
     _warp.init()
     f, v3, v2, npf = _TYPES[precision]
     n = _count(a, b, u)
@@ -215,7 +232,8 @@ def run_ndf(op, ndf, alpha, a, b, u, sampler, precision):
         wp.launch(
             ndf_kernel,
             dim=n,
-            inputs=[NDF_OPS[op], NDFS.index(ndf), SAMPLERS.index(sampler), f(alpha), _vecs(a, n, npf, v3),
+            inputs=[NDF_OPS[op], NDFS.index(ndf), SAMPLERS.index(sampler), f(alpha),
+                    f(-1.0 if alpha_y is None else alpha_y), _vecs(a, n, npf, v3),
                     _vecs(b, n, npf, v3), _vecs(u, n, npf, v2, 2), wp.array(row, dtype=f, device="cpu"), out_v, out_s],
             device="cpu",
         )

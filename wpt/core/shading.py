@@ -12,13 +12,12 @@ from typing import Any
 
 import warp as wp
 
+from wpt.names import DELTA_ALPHA  # noqa: F401 (the kernels' name for it)
+
 PI = 3.14159265358979323846
 INV_PI = 0.31830988618379067154
 SQRT_PI_INV = 0.56418958354775628695  # 1/sqrt(pi)
 
-#: Microfacet alpha below which a lobe is a delta (mirror) lobe, as pbrt-v4's
-#: ``EffectivelySmooth`` (max alpha < 1e-3).
-DELTA_ALPHA = 1.0e-3
 #: Smallest alpha used by rough (non-delta) lobes (pbrt-v4 and Mitsuba 3 clamp to 1e-4).
 MIN_ALPHA = 1.0e-4
 #: Random numbers are clamped to at most 1 - 2^-24 before log(1 - u) and 1/(1 - u) forms (written

@@ -68,11 +68,13 @@ _vecpu = wp.types.vector(length=PACKET, dtype=wp.uint32)  # the random states of
 @wp.struct
 class Surfaces:
     """Per-triangle shading data (by slot with wpt's BVH, by face with a ``wp.Mesh``): the corners'
-    normals and the winding normal (``face_shade[f, 0..2]``, ``[f, 3]``), the material (or
-    -1 - emitter for a light); the ``wp.Mesh`` id, and the camera packets' per-pixel triangle
+    normals and the winding normal (``face_shade[f, 0..2]``, ``[f, 3]``), the corners' tangents
+    (``face_tangent[f, 0..2]``, unnormalized; read only by a kernel built anisotropic), the material
+    (or -1 - emitter for a light); the ``wp.Mesh`` id, and the camera packets' per-pixel triangle
     lists (``pix_span`` into the records at ``pix_cand``; span count -1: walk the BVH)."""
 
     face_shade: wp.array2d(dtype=wp.vec3)
+    face_tangent: wp.array2d(dtype=wp.vec3)
     face_mat: wp.array(dtype=int)
     mesh: wp.uint64
     pix_span: wp.array(dtype=wp.vec2i)
@@ -184,6 +186,22 @@ def surface_frame(surf: Surfaces, face: int, u: float, v: float, rd: wp.vec3):
     if wp.dot(ns, rd) >= 0.0:
         ns = ng
     return ng, nf, ns
+
+
+@wp.func(inline=True)
+def tangent_frame(surf: Surfaces, face: int, u: float, v: float, ns: wp.vec3):
+    """(t, b) at a hit for an anisotropic material: the corners' tangents interpolated like the
+    normals, made orthogonal to the shading normal (Gram-Schmidt) and normalized, b = ns x t; the
+    frame of :func:`onb_from_normal` where that tangent vanishes (a sphere rule's pole, a tangent
+    along the normal)."""
+    tv = (surf.face_tangent[face, 0] * u + surf.face_tangent[face, 1] * v
+          + surf.face_tangent[face, 2] * (1.0 - u - v))
+    t = tv - ns * wp.dot(tv, ns)
+    len2 = wp.dot(t, t)
+    if not (len2 > 1.0e-12 * wp.dot(tv, tv)) or len2 == 0.0:  # guard: tangent-degenerate (NaN too)
+        return onb_from_normal(ns)
+    t = t / wp.sqrt(len2)
+    return t, wp.cross(ns, t)
 
 
 @wp.func(inline=True)
@@ -379,22 +397,23 @@ def _light_sampling(has_area: bool, has_env: bool, both: bool, p_env: float):
 
 
 def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool = True, packets: bool = True,
-                     multiscatter=()):
+                     multiscatter=(), anisotropic: bool = False):
     """Build the path-tracing kernel for one scene configuration (see the module docstring).
 
     ``kinds`` are material kind names. ``own_accel`` casts rays with wpt's two-level BVH
     (:mod:`wpt.accel.traverse`, faster on the CPU); otherwise with ``wp.mesh_query_ray`` on a
     ``wp.Mesh`` (Warp's GPU BVH on CUDA). With ``packets`` (and ``own_accel``) the camera rays of a
     pixel's pass are traced as one packet (:func:`wpt.accel.traverse.closest_hit_packet`), against
-    the pixel's list; the hits are the single rays' either way.
+    the pixel's list; the hits are the single rays' either way. ``anisotropic`` compiles in the
+    anisotropic lobe and, for its materials, the shading frame along the surface's tangents.
     """
-    bsdf = make_bsdf(ndfs, kinds, multiscatter)
+    bsdf = make_bsdf(ndfs, kinds, multiscatter, anisotropic)
     stochastic = bsdf.stochastic  # a lobe reads a seed: draw one per eval and sample (else none is drawn)
     both = bool(has_area and has_env)
     packets = bool(packets and own_accel)
     p_env = 0.5 if both else (1.0 if has_env else 0.0)  # the probability that NEE picks the environment
     tag = _warp.config_tag("path", [n.name for n in ndfs], tuple(kinds), has_area, has_env, own_accel, packets,
-                           tuple(multiscatter))
+                           tuple(multiscatter), bool(anisotropic))
     trace, occluded, skip_for, material_of, camera_hits = _ray_casting(own_accel, packets)
     env_emission, light_emission = _emission(has_area, has_env, p_env)
     sample_light = _light_sampling(has_area, has_env, both, p_env)
@@ -452,6 +471,9 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
             if depth + 1 >= pas.max_depth:
                 break
             t, b = onb_from_normal(ns)
+            if wp.static(anisotropic):
+                if mats.ids[m].anisotropic != 0:
+                    t, b = tangent_frame(surf, qface, qu, qv, ns)
             wo = to_local(-rd, t, b, ns)
             lam_o = bsdf.lambda_o(wo, mats.ids, mats.par, m, mats.tab)  # shared by the light and BSDF samples
             eps = 1.0e-4 * (1.0 + wp.max(wp.abs(p[0]), wp.max(wp.abs(p[1]), wp.abs(p[2]))))

@@ -36,6 +36,7 @@ from wpt.core.ndf import NDFS, bundle
 from wpt.errors import WptError
 from wpt.render.kernel import Camera, Film, Lights, Materials, Pass, Surfaces, make_path_kernel
 from wpt.scene.camera import camera_basis
+from wpt.scene.meshes import radial_tangents
 from wpt.scene.spec import SceneSpec
 
 ACCELS = ("auto", "wpt", "warp")
@@ -119,15 +120,16 @@ def check_device(device: str) -> str:
 
 
 def scene_config(scene: SceneSpec):
-    """(ndf names, kind names, has_area, has_env, multiscatter modes): what the scene's kernel must
-    contain."""
+    """(ndf names, kind names, has_area, has_env, multiscatter modes, anisotropic): what the scene's
+    kernel must contain."""
     ndfs = tuple(n for n in NDFS if any(m.ndf == n and bsdf.kind(m.kind).uses_ndf for m in scene.materials))
     kinds = tuple(sorted({m.kind for m in scene.materials}, key=bsdf.kind_id))
     has_area = len(scene.area_lights) > 0
     has_env = any(c > 0 for c in scene.env_radiance)
     multiscatter = tuple(n for n in names.MULTISCATTER if n != "none" and any(
         m.multiscatter == n and m.kind == "conductor" for m in scene.materials))
-    return ndfs, kinds, has_area, has_env, multiscatter
+    anisotropic = any(m.anisotropic for m in scene.materials)
+    return ndfs, kinds, has_area, has_env, multiscatter, anisotropic
 
 
 #: trace the camera rays of a pixel's pass as one packet (wpt's BVH; see wpt.render.kernel)
@@ -142,9 +144,9 @@ def get_kernel(config, own_accel: bool = True):
     key = (config, own_accel, CAMERA_PACKETS)
     with _kernel_lock:
         if key not in _kernel_cache:
-            ndfs, kinds, has_area, has_env, multiscatter = config
+            ndfs, kinds, has_area, has_env, multiscatter, anisotropic = config
             _kernel_cache[key] = make_path_kernel([bundle(n) for n in ndfs], kinds, has_area, has_env, own_accel,
-                                                  CAMERA_PACKETS, multiscatter)
+                                                  CAMERA_PACKETS, multiscatter, anisotropic)
         return _kernel_cache[key]
 
 
@@ -185,7 +187,7 @@ class Renderer:
 
     def _upload(self):
         s, dev = self.scene, self.device
-        geo = _scene_geometry(s)
+        geo = _scene_geometry(s, self.config[5])
         self.cam = _camera(s)
         self.acc, self.surf = self._upload_surfaces(geo)
         self.mats = _upload_materials(s.materials, self.config[0], dev)
@@ -221,6 +223,9 @@ class Renderer:
         # a hit's shading frame takes one indexed read instead of face -> vertices -> normals
         shade = np.concatenate([geo.normals[F], fn[:, None, :]], axis=1)
         surf.face_shade = self.face_shade = wp.array(shade.astype(np.float32), dtype=wp.vec3, device=dev)
+        # the corners' tangents, only where an anisotropic material reads them
+        tangents = geo.tangents[F] if geo.tangents is not None else np.zeros((1, 3, 3))
+        surf.face_tangent = self.face_tangent = wp.array(tangents.astype(np.float32), dtype=wp.vec3, device=dev)
         surf.face_mat = self.face_mat = wp.array(fmat, dtype=int, device=dev)
         self._upload_pixel_lists(surf)
         return acc, surf
@@ -361,9 +366,10 @@ class _Geometry:
     normals: np.ndarray  # (V, 3) shading normals
     face_normals: np.ndarray  # (F, 3) winding normals
     face_mat: np.ndarray  # (F,) material, or -1 - emitter for a light's faces
-    parts: list  # (vertices, faces local to the mesh) per mesh, for wpt.accel
+    parts: list  # (vertices, faces local to the mesh[, tangents]) per mesh, for wpt.accel
     face0: np.ndarray  # first global face of each mesh
     emitters: dict  # p0, e1, e2, n, le, area per emitting triangle
+    tangents: np.ndarray | None = None  # (V, 3) shading tangents, for an anisotropic scene
 
 
 def _light_triangles(light):
@@ -377,8 +383,18 @@ def _light_triangles(light):
     return v, f, p2, p0 - p2, p1 - p2, n, area
 
 
-def _scene_geometry(s: SceneSpec) -> _Geometry:
-    verts, faces, norms, fmat, parts = [], [], [], [], []
+def object_tangents(obj) -> np.ndarray:
+    """An object's per-vertex tangents: its own, else the sphere rule about its bounding box's
+    centre and +y (:func:`wpt.scene.meshes.radial_tangents`)."""
+    if obj.tangents is not None:
+        return np.asarray(obj.tangents, np.float64)
+    v = np.asarray(obj.vertices, np.float64)
+    return radial_tangents(v, 0.5 * (v.min(axis=0) + v.max(axis=0)), (0.0, 1.0, 0.0)).astype(np.float64)
+
+
+def _scene_geometry(s: SceneSpec, anisotropic: bool = False) -> _Geometry:
+    """The scene's triangles (with the objects' tangents where ``anisotropic``)."""
+    verts, faces, norms, fmat, parts, tangents = [], [], [], [], [], []
     em = {k: [] for k in ("p0", "e1", "e2", "n", "le", "area")}
     base = 0
     for obj in s.objects:
@@ -386,7 +402,11 @@ def _scene_geometry(s: SceneSpec) -> _Geometry:
         verts.append(v)
         norms.append(np.asarray(obj.normals, np.float64))
         faces.append(np.asarray(obj.faces, np.int64) + base)
-        parts.append((v, np.asarray(obj.faces, np.int64)))
+        if anisotropic:
+            tangents.append(object_tangents(obj))
+            parts.append((v, np.asarray(obj.faces, np.int64), tangents[-1]))
+        else:
+            parts.append((v, np.asarray(obj.faces, np.int64)))
         fmat.append(np.full(len(obj.faces), obj.material, np.int32))
         base += len(v)
     for light in s.area_lights:
@@ -396,6 +416,7 @@ def _scene_geometry(s: SceneSpec) -> _Geometry:
         norms.append(np.repeat(n[:1], len(v), 0) if len(n) else np.zeros_like(v))
         faces.append(f + base)
         parts.append((v, f))
+        tangents.append(np.zeros_like(v))
         fmat.append(-1 - (k0 + np.arange(len(f), dtype=np.int32)))
         base += len(v)
         for key, val in zip(("p0", "e1", "e2", "n", "area"), (p0, e1, e2, n, area)):
@@ -406,14 +427,15 @@ def _scene_geometry(s: SceneSpec) -> _Geometry:
     P = V[F]
     fn = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
     fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
-    face0 = np.concatenate([[0], np.cumsum([len(f) for _, f in parts])])
-    return _Geometry(V, F, np.concatenate(norms), fn, np.concatenate(fmat).astype(np.int32), parts, face0, em)
+    face0 = np.concatenate([[0], np.cumsum([len(f) for _, f, *_t in parts])])
+    return _Geometry(V, F, np.concatenate(norms), fn, np.concatenate(fmat).astype(np.int32), parts, face0, em,
+                     np.concatenate(tangents) if anisotropic else None)
 
 
 def _slot_order(ad, parts) -> np.ndarray:
     """The global face of each triangle slot of wpt's BVH (shared by the instances of one shape;
     taken from the first instance's mesh, so only that copy's normals are ever read)."""
-    face0 = np.concatenate([[0], np.cumsum([len(f) for _, f in parts])])
+    face0 = np.concatenate([[0], np.cumsum([len(f) for _, f, *_t in parts])])
     slot_face = np.zeros(len(ad.tri_face), np.int64)
     for j in range(len(ad.inst_mesh) - 1, -1, -1):
         i = int(ad.inst_mesh[j])

@@ -22,7 +22,15 @@ import numpy as np
 from wpt import limits, names
 from wpt.errors import WptError
 from wpt.scene.ladder import PLASTIC_BASE, PLASTIC_COAT_IOR, default_ladder
-from wpt.scene.meshes import ICOSPHERE_SUBDIVISIONS, icosphere, load_mesh, quad
+from wpt.scene.meshes import (
+    ICOSPHERE_SUBDIVISIONS,
+    icosphere,
+    load_mesh,
+    plane_tangents,
+    quad,
+    radial_tangents,
+    uv_tangents,
+)
 from wpt.scene.spec import (
     CONDUCTORS,
     FRESNEL_MODES,
@@ -42,8 +50,11 @@ from wpt.scene.validate import (
     check_ndf,
     check_roughness,
     check_rows,
+    check_anisotropy,
+    check_anisotropy_count,
     check_rung_count,
     check_spp,
+    parse_anisotropy,
     parse_roughness,
     regular_file_problem,
     resolve_sampler,
@@ -63,14 +74,14 @@ _LIGHT_KEYS = {
 }
 _MATERIAL_KEYS = (
     "kind", "preset", "eta", "k", "fresnel", "ndf", "roughness", "alpha", "sampler", "masking",
-    "base", "coat_ior", "multiscatter",
+    "base", "coat_ior", "multiscatter", "anisotropy", "alpha_x", "alpha_y",
 )
 _OBJECT_KEYS = {
-    "sphere": ("type", "center", "radius", "subdivisions", "material"),
+    "sphere": ("type", "center", "radius", "subdivisions", "material", "tangent_axis"),
     "plane": ("type", "center", "size", "normal", "material"),
-    "mesh": ("type", "file", "translate", "scale", "material"),
+    "mesh": ("type", "file", "translate", "scale", "material", "tangent_axis"),
 }
-_LADDER_KEYS = ("ndf", "roughness", "material", "rows", "sampler", "masking", "multiscatter")
+_LADDER_KEYS = ("ndf", "roughness", "material", "rows", "sampler", "masking", "multiscatter", "anisotropy")
 
 CAMERA_DEFAULTS = {"up": (0.0, 1.0, 0.0), "fov": 45.0, "width": 512, "height": 512}
 
@@ -257,6 +268,8 @@ def _parse_ladder_table(data: dict, f: _File) -> dict:
                                       where="ladder.roughness")
         else:
             raise f.err("'ladder.roughness' must be a non-empty list of numbers or a range string like \"0.1:0.9\"")
+    if "anisotropy" in lad:
+        out["anisotropy"] = _ladder_anisotropy(lad["anisotropy"], f)
     if "rows" in lad:
         rows = lad["rows"]
         if not isinstance(rows, list) or not all(isinstance(x, str) for x in rows):
@@ -269,6 +282,57 @@ def _parse_ladder_table(data: dict, f: _File) -> dict:
     return out
 
 
+def _ladder_anisotropy(value: Any, f: _File) -> tuple[float, ...]:
+    """``ladder.anisotropy``: a number, a non-empty list of numbers or a range string."""
+    where = "ladder.anisotropy"
+    if isinstance(value, str):
+        return f.wrap(parse_anisotropy, value, where=where)
+    if isinstance(value, list) and value:
+        f.wrap(check_anisotropy_count, len(value), where=where)
+        return f.wrap(check_anisotropy, [f.number(x, where) for x in value], where=where)
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return f.wrap(check_anisotropy, [f.number(value, where)], where=where)
+    raise f.err(f"'{where}' must be a number, a non-empty list of numbers or a range string like \"0:0.9:4\"")
+
+
+def _material_alphas(m: dict, where: str, f: _File) -> tuple[float, float, float, tuple[float, float] | None]:
+    """(roughness, alpha, anisotropy, alpha_xy) of a microfacet material's keys: ``roughness`` or
+    ``alpha`` with an optional ``anisotropy``, or ``alpha_x`` and ``alpha_y``."""
+    if "roughness" in m and "alpha" in m:
+        raise f.err(f"'{where}' gives both 'roughness' and 'alpha' (give one)")
+    if "alpha_x" in m or "alpha_y" in m:
+        if "alpha_x" not in m or "alpha_y" not in m:
+            raise f.err(f"'{where}' needs both 'alpha_x' and 'alpha_y'")
+        for key in ("roughness", "alpha", "anisotropy"):
+            if key in m:
+                raise f.err(f"'{where}' gives both 'alpha_x'/'alpha_y' and '{key}' (give roughness or alpha with "
+                            "anisotropy, or alpha_x and alpha_y)")
+        hi = 1.0 / names.ANISOTROPY_ASPECT_MIN
+        xy = []
+        for key in ("alpha_x", "alpha_y"):
+            v = f.number(m[key], f"{where}.{key}")
+            if not 0.0 <= v <= hi:
+                raise f.err(f"'{where}.{key}' {v!r} is outside [0, {hi:.4f}] (the largest Burley's anisotropy "
+                            "gives at alpha 1)")
+            xy.append(v)
+        alpha = math.sqrt(xy[0] * xy[1])
+        return math.sqrt(alpha), alpha, 0.0, (xy[0], xy[1])
+    if "alpha" in m:
+        alpha = f.number(m["alpha"], f"{where}.alpha")
+        if not 0.0 <= alpha <= 1.0:
+            raise f.err(f"'{where}.alpha' {alpha!r} is outside [0, 1]")
+        roughness = math.sqrt(alpha)
+    else:
+        roughness = f.number(m.get("roughness", 0.5), f"{where}.roughness")
+        if not 0.0 <= roughness <= 1.0:
+            raise f.err(f"'{where}.roughness' {roughness!r} is outside [0, 1]")
+        alpha = roughness**2
+    anisotropy = f.number(m.get("anisotropy", 0.0), f"{where}.anisotropy")
+    if not 0.0 <= anisotropy <= 1.0:
+        raise f.err(f"'{where}.anisotropy' {anisotropy!r} is outside [0, 1]")
+    return roughness, alpha, anisotropy, None
+
+
 def _parse_material(name: str, m: dict, f: _File, ndf_override: str | None, sampler_override: str | None,
                     masking_override: str | None, multiscatter_override: str | None = None) -> Material:
     where = f"materials.{name}"
@@ -279,7 +343,7 @@ def _parse_material(name: str, m: dict, f: _File, ndf_override: str | None, samp
 
     if kind == "diffuse":
         for key in ("preset", "eta", "k", "fresnel", "ndf", "roughness", "alpha", "sampler", "masking", "coat_ior",
-                    "multiscatter"):
+                    "multiscatter", "anisotropy", "alpha_x", "alpha_y"):
             if key in m:
                 raise f.err(f"key '{where}.{key}' does not apply to kind 'diffuse' (it uses only 'base')")
         base = f.vec3(m.get("base", [0.8, 0.8, 0.8]), f"{where}.base", scalar_ok=True, nonneg=True)
@@ -296,20 +360,12 @@ def _parse_material(name: str, m: dict, f: _File, ndf_override: str | None, samp
         sampler = f.wrap(resolve_sampler, ndf_name, s, where=f"{where}.sampler")
     masking = masking_override or f.string(m.get("masking", "height-correlated"), f"{where}.masking")
     f.wrap(check_masking, masking, where=f"{where}.masking")
-    if "roughness" in m and "alpha" in m:
-        raise f.err(f"'{where}' gives both 'roughness' and 'alpha' (give one)")
-    if "alpha" in m:
-        alpha = f.number(m["alpha"], f"{where}.alpha")
-        if not 0.0 <= alpha <= 1.0:
-            raise f.err(f"'{where}.alpha' {alpha!r} is outside [0, 1]")
-        roughness = math.sqrt(alpha)
-    else:
-        roughness = f.number(m.get("roughness", 0.5), f"{where}.roughness")
-        if not 0.0 <= roughness <= 1.0:
-            raise f.err(f"'{where}.roughness' {roughness!r} is outside [0, 1]")
-        alpha = roughness**2
+    roughness, alpha, anisotropy, alpha_xy = _material_alphas(m, where, f)
     common = dict(ndf=ndf_name, roughness=roughness, alpha=alpha, sampler=sampler, masking=masking,
-                  fresnel=fresnel, name=name)
+                  fresnel=fresnel, name=name, anisotropy=anisotropy, alpha_xy=alpha_xy)
+    anisotropic = Material(**common).anisotropic
+    if anisotropic:
+        f.wrap(names.check_anisotropic, ndf_name, f"{where}.anisotropy" if alpha_xy is None else f"{where}.alpha_x")
 
     if kind == "plastic":
         for key in ("preset", "eta", "k"):
@@ -337,6 +393,8 @@ def _parse_material(name: str, m: dict, f: _File, ndf_override: str | None, samp
         eta, k = CONDUCTORS[preset]
     ms = multiscatter_override or f.string(m.get("multiscatter", "none"), f"{where}.multiscatter")
     f.wrap(names.check_multiscatter, ms, ndf_name, masking, where=f"{where}.multiscatter")
+    if anisotropic:
+        f.wrap(names.check_anisotropic_multiscatter, ms, f"{where}.multiscatter")
     return Material(kind="conductor", eta=eta, k=k, multiscatter=ms, **common)
 
 
@@ -401,14 +459,33 @@ def _parse_camera(data: dict, f: _File) -> Camera:
     return camera
 
 
-def _mesh_file(entry: dict, where: str, f: _File, base_dir: Path):
-    """(vertices, faces, normals) of an object's or light's ``file``, relative to the scene file."""
+def _mesh_file(entry: dict, where: str, f: _File, base_dir: Path, with_uv: bool = False):
+    """(vertices, faces, normals) of an object's or light's ``file``, relative to the scene file
+    (and the per-vertex uvs or None, ``with_uv``)."""
     rel = f.string(entry["file"], f"{where}.file")
     p = (base_dir / rel) if not os.path.isabs(rel) else Path(rel)
     translate = f.vec3(entry.get("translate", [0, 0, 0]), f"{where}.translate")
     scale = f.scale(entry.get("scale", 1.0), f"{where}.scale")
-    v, fc, n = load_mesh(p, f"{f.shown}: {where}.file {rel!r} ({p})", translate, scale)
-    return f.vertices(v, where), fc, n
+    v, fc, n, *uv = load_mesh(p, f"{f.shown}: {where}.file {rel!r} ({p})", translate, scale, with_uv=with_uv)
+    return (f.vertices(v, where), fc, n, *uv)
+
+
+def _tangent_axis(o: dict, where: str, f: _File):
+    """An object's ``tangent_axis`` (default +y), a non-zero vector."""
+    axis = f.vec3(o.get("tangent_axis", [0.0, 1.0, 0.0]), f"{where}.tangent_axis")
+    if not any(axis):
+        raise f.err(f"'{where}.tangent_axis' has zero length")
+    return axis
+
+
+def _mesh_tangents(v, fc, n, uv, axis):
+    """(tangents, rule) of a mesh file: from its uvs where they give a tangent at every vertex,
+    else the sphere rule about the bounding box's centre (as Blender's radial tangents)."""
+    t = None if uv is None else uv_tangents(v, fc, uv, n)
+    if t is not None:
+        return t, "uv"
+    vv = np.asarray(v, np.float64)
+    return radial_tangents(v, 0.5 * (vv.min(axis=0) + vv.max(axis=0)), axis), "radial"
 
 
 def _typed_tables(data: dict, name: str, keys_by_type: dict, f: _File):
@@ -446,6 +523,7 @@ def _parse_objects(data: dict, f: _File, base_dir: Path, mat_names: list[str]) -
                 raise f.err(f"'{where}' reaches outside the float32 range the renderer uses "
                             f"('center' + 'radius' at most {FLOAT32_MAX:.7g} in magnitude)")
             v, fc, n = icosphere(center, radius, sub)
+            tangents, rule = radial_tangents(v, center, _tangent_axis(o, where, f)), "radial"
         elif typ == "plane":
             for key in ("size",):
                 if key not in o:
@@ -454,11 +532,14 @@ def _parse_objects(data: dict, f: _File, base_dir: Path, mat_names: list[str]) -
             size = f.size2(o["size"], f"{where}.size")
             normal = f.vec3(o.get("normal", [0, 1, 0]), f"{where}.normal")
             v, fc, n = _quad(f, center, size, normal, where)
+            tangents, rule = plane_tangents(v, normal), "plane"
         else:
             if "file" not in o:
                 raise f.err(f"missing key '{where}.file'")
-            v, fc, n = _mesh_file(o, where, f, base_dir)
-        objects.append(MeshObject(v, fc, n, material=mat_names.index(mname), name=f"{typ}_{idx}"))
+            v, fc, n, uv = _mesh_file(o, where, f, base_dir, with_uv=True)
+            tangents, rule = _mesh_tangents(v, fc, n, uv, _tangent_axis(o, where, f))
+        objects.append(MeshObject(v, fc, n, material=mat_names.index(mname), name=f"{typ}_{idx}", tangents=tangents,
+                                  tangent_rule=rule))
     return objects
 
 
@@ -518,6 +599,7 @@ def load_scene(
     spp: int | None = None,
     seed: int | None = None,
     multiscatter: str | None = None,
+    anisotropy: Sequence[float] | None = None,
 ) -> SceneSpec:
     """Build a SceneSpec from a TOML scene file. Arguments that are not None override the file:
 
@@ -525,8 +607,8 @@ def load_scene(
     * for a general file ``ndf`` replaces the NDF of every microfacet material (and resets its
       sampler to ``sampler`` or the new NDF's default), ``sampler`` and ``masking`` replace those
       of every microfacet material, ``multiscatter`` that of every conductor, ``spp``/``seed``
-      replace ``[render]``; ``roughness``, ``material`` and ``rows`` are ladder-only and raise
-      WptError.
+      replace ``[render]``; ``roughness``, ``material``, ``rows`` and ``anisotropy`` are
+      ladder-only and raise WptError.
     """
     data, f = read_toml(path)
     name = Path(path).stem
@@ -545,6 +627,7 @@ def load_scene(
             sampler=sampler if sampler is not None else (lad.get("sampler") if ndf is None else None),
             masking=masking if masking is not None else lad.get("masking", "height-correlated"),
             multiscatter=multiscatter if multiscatter is not None else lad.get("multiscatter", "none"),
+            anisotropy=anisotropy if anisotropy is not None else lad.get("anisotropy"),
             spp=spp if spp is not None else render.get("spp", 64),
             seed=seed if seed is not None else render.get("seed", 0),
         )
@@ -554,7 +637,7 @@ def load_scene(
             raise f.err(str(exc)) from None
         return dataclasses.replace(scene, **extra_r) if extra_r else scene
 
-    for arg, value in (("roughness", roughness), ("material", material), ("rows", rows)):
+    for arg, value in (("roughness", roughness), ("material", material), ("rows", rows), ("anisotropy", anisotropy)):
         if value is not None:
             raise WptError(f"{f.shown}: {arg} applies only to ladder scenes (this file has no [ladder] table)")
     base_dir = Path(path).parent

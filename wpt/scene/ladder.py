@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 from wpt import limits, names
 from wpt.errors import WptError
-from wpt.scene.meshes import ICOSPHERE_SUBDIVISIONS, icosphere, quad
+from wpt.scene.meshes import ICOSPHERE_SUBDIVISIONS, icosphere, plane_tangents, quad, radial_tangents
 from wpt.scene.spec import (
     CONDUCTORS,
     AreaLight,
@@ -19,6 +19,7 @@ from wpt.scene.spec import (
 )
 from wpt.scene.validate import (
     DEFAULT_ROUGHNESS,
+    check_anisotropy,
     check_ladder_material,
     check_masking,
     check_ndf,
@@ -43,6 +44,8 @@ LADDER_ENV = (0.2, 0.2, 0.2)
 LADDER_LIGHT_CENTER = (0.0, 10.0, 4.0)
 LADDER_LIGHT_SIZE = 6.0
 LADDER_LIGHT_RADIANCE = (10.0, 10.0, 10.0)
+#: The axis of the spheres' tangents (anisotropy's alpha_x runs along growing azimuth about it)
+LADDER_TANGENT_AXIS = (0.0, 1.0, 0.0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -109,22 +112,43 @@ def ladder_row_materials(scene: SceneSpec) -> tuple[str, ...]:
 
 def ladder_material(
     kind_name: str, ndf: str, roughness: float, sampler: str, masking: str, name: str = "",
-    multiscatter: str = "none",
+    multiscatter: str = "none", anisotropy: float = 0.0,
 ) -> Material:
     """The material of one ladder sphere: a conductor preset (with ``multiscatter``) or the ladder
-    plastic (whose coat keeps its single-scattering lobe)."""
+    plastic (whose coat keeps its single-scattering lobe), with ``anisotropy``."""
     alpha = roughness**2
     if kind_name == "plastic":
         return Material(
             kind="plastic", ndf=ndf, roughness=roughness, alpha=alpha, sampler=sampler,
             masking=masking, fresnel="conductor", base=PLASTIC_BASE, coat_ior=PLASTIC_COAT_IOR,
-            name=name,
+            name=name, anisotropy=anisotropy,
         )
     eta, k = CONDUCTORS[kind_name]
     return Material(
         kind="conductor", ndf=ndf, roughness=roughness, alpha=alpha, sampler=sampler,
         masking=masking, fresnel="conductor", eta=eta, k=k, name=name, multiscatter=multiscatter,
+        anisotropy=anisotropy,
     )
+
+
+def _image_rows(rows: tuple[str, ...], anisotropy) -> list[tuple[str, float | None]]:
+    """(material row, anisotropy or None) of each image row, bottom first: every material row
+    once per anisotropy value, in the order given."""
+    if anisotropy is None:
+        return [(r, None) for r in rows]
+    return [(r, a) for r in rows for a in anisotropy]
+
+
+def _check_anisotropy(anisotropy, ndf: str, multiscatter: str, n_rows: int):
+    """The ladder's anisotropy values, checked against the NDF, the mode and the row cap."""
+    if anisotropy is None:
+        return None
+    anisotropy = check_anisotropy(anisotropy)
+    limits.check_cap("number of rows x anisotropy values", n_rows * len(anisotropy), limits.MAX_ROWS)
+    if any(a != 0.0 for a in anisotropy):
+        names.check_anisotropic(ndf)
+        names.check_anisotropic_multiscatter(multiscatter)
+    return anisotropy
 
 
 def default_ladder(
@@ -139,11 +163,14 @@ def default_ladder(
     seed: int = 0,
     name: str = "ladder",
     multiscatter: str = "none",
+    anisotropy: Sequence[float] | None = None,
 ) -> SceneSpec:
-    """The roughness ladder: one row of spheres per entry of ``rows``, one sphere per roughness
+    """The roughness ladder: one row of spheres per entry of ``rows`` (and per ``anisotropy``
+    value, every row once per value, bottom to top in the order given), one sphere per roughness
     value (alpha = r**2), on a grey ground under a constant sky and one square area light.
-    ``sampler`` None picks the NDF's default sampler; ``multiscatter`` is the metal rows' mode. See
-    docs/reference.md, "The default ladder"."""
+    ``sampler`` None picks the NDF's default sampler; ``multiscatter`` is the metal rows' mode;
+    the spheres' tangents run along growing azimuth about +y. See docs/reference.md, "The default
+    ladder"."""
     check_ndf(ndf)
     sampler = resolve_sampler(ndf, sampler)
     check_masking(masking)
@@ -153,22 +180,28 @@ def default_ladder(
     roughness = check_roughness(roughness)
     check_spp(spp)
     check_seed(seed)
+    anisotropy = _check_anisotropy(anisotropy, ndf, multiscatter, len(rows))
 
-    n, nrows = len(roughness), len(rows)
+    image_rows = _image_rows(rows, anisotropy)
+    n, nrows = len(roughness), len(image_rows)
     limits.check_memory(f"a ladder of {n} x {nrows} spheres", n * nrows * limits.LADDER_SPHERE_BYTES)
     materials: list[Material] = []
     objects: list[MeshObject] = []
     centers = sphere_centers(n, nrows)
-    for j, row in enumerate(rows):
+    for j, (row, a) in enumerate(image_rows):
         mat_name = _row_material_name(row, material, rows)
         for i, r in enumerate(roughness):
-            label = f"{mat_name}_r{r!r}"
-            materials.append(ladder_material(mat_name, ndf, r, sampler, masking, name=label, multiscatter=multiscatter))
-            v, f, nn = icosphere(centers[j * n + i], 1.0, ICOSPHERE_SUBDIVISIONS)
-            objects.append(MeshObject(v, f, nn, material=len(materials) - 1, name=f"sphere_{j}_{i}"))
+            label = f"{mat_name}_r{r!r}" + ("" if a is None else f"_a{a!r}")
+            materials.append(ladder_material(mat_name, ndf, r, sampler, masking, name=label, multiscatter=multiscatter,
+                                             anisotropy=a or 0.0))
+            c = centers[j * n + i]
+            v, f, nn = icosphere(c, 1.0, ICOSPHERE_SUBDIVISIONS)
+            objects.append(MeshObject(v, f, nn, material=len(materials) - 1, name=f"sphere_{j}_{i}",
+                                      tangents=radial_tangents(v, c, LADDER_TANGENT_AXIS), tangent_rule="radial"))
     materials.append(Material(kind="diffuse", base=GROUND_ALBEDO, name="ground"))
     gv, gf, gn = quad((0.0, 0.0, 0.0), (GROUND_SIZE, GROUND_SIZE), (0.0, 1.0, 0.0))
-    objects.append(MeshObject(gv, gf, gn, material=len(materials) - 1, name="ground"))
+    objects.append(MeshObject(gv, gf, gn, material=len(materials) - 1, name="ground",
+                              tangents=plane_tangents(gv, (0.0, 1.0, 0.0)), tangent_rule="plane"))
 
     lv, lf, _ = quad(LADDER_LIGHT_CENTER, (LADDER_LIGHT_SIZE, LADDER_LIGHT_SIZE), (0.0, -1.0, 0.0))
     light = AreaLight(lv, lf, LADDER_LIGHT_RADIANCE, name="key")
@@ -184,6 +217,7 @@ def default_ladder(
         max_depth=8,
         rr_depth=5,
         seed=seed,
-        ladder=Ladder(ndf=ndf, roughness=roughness, alpha=tuple(r**2 for r in roughness), rows=rows,
-                      multiscatter=multiscatter),
+        ladder=Ladder(ndf=ndf, roughness=roughness, alpha=tuple(r**2 for r in roughness),
+                      rows=tuple(r for r, _a in image_rows), multiscatter=multiscatter,
+                      anisotropy=() if anisotropy is None else tuple(a for _r, a in image_rows)),
     )

@@ -131,9 +131,49 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return (n / length).astype(np.float32)
 
 
-def load_mesh(path: Path, shown: str, translate=(0.0, 0.0, 0.0), scale=1.0):
+def radial_tangents(vertices: np.ndarray, center, axis) -> np.ndarray:
+    """The sphere rule's per-vertex tangents axis x (v - center), unnormalized: linear in the
+    position, so interpolated across a triangle they give the rule at the hit point itself
+    (normalize(axis x (p - c)), the direction of growing azimuth about ``axis``), with no
+    artefact at the poles, where the kernel falls back to an arbitrary frame."""
+    v = np.asarray(vertices, np.float64) - np.asarray(center, np.float64)
+    return np.cross(_normalize(axis), v).astype(np.float32)
+
+
+def plane_tangents(vertices: np.ndarray, normal) -> np.ndarray:
+    """A rectangle's tangents: its u axis (:func:`quad_frame`) at every vertex."""
+    u, _v, _n = quad_frame(normal)
+    return np.tile(u, (len(vertices), 1)).astype(np.float32)
+
+
+def uv_tangents(vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray, normals: np.ndarray):
+    """Per-vertex tangents along growing u from a mesh's texture coordinates (MikkTSpace-like: each
+    face's dp/du, weighted by its area in uv, summed at its corners, made orthogonal to the vertex
+    normal and normalized), or None where the uvs give no tangent at some vertex (degenerate uvs)."""
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    t = np.asarray(uv, np.float64)
+    e1, e2 = v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]
+    d1, d2 = t[f[:, 1]] - t[f[:, 0]], t[f[:, 2]] - t[f[:, 0]]
+    # dp/du * det: the face's tangent scaled by its signed uv area (mirrored uvs flip the sign)
+    tf = e1 * d2[:, 1:2] - e2 * d1[:, 1:2]
+    acc = np.zeros_like(v)
+    np.add.at(acc, f.reshape(-1), np.repeat(tf, 3, axis=0))
+    n = np.asarray(normals, np.float64)
+    acc -= n * np.sum(acc * n, axis=1, keepdims=True)
+    length = np.linalg.norm(acc, axis=1, keepdims=True)
+    used = np.zeros(len(v), bool)
+    used[f.reshape(-1)] = True
+    if not np.all(length[used, 0] > 1e-12 * max(float(np.abs(v).max()), 1.0)):
+        return None
+    return (acc / np.where(length > 0, length, 1.0)).astype(np.float32)
+
+
+def load_mesh(path: Path, shown: str, translate=(0.0, 0.0, 0.0), scale=1.0, with_uv: bool = False):
     """Load a triangle mesh file with trimesh, apply ``scale`` then ``translate``; returns
-    (vertices, faces, normals). ``shown`` is how the file is named in error messages."""
+    (vertices, faces, normals), and with ``with_uv`` the per-vertex texture coordinates (V, 2)
+    trimesh loaded (None if the file has none). ``shown`` is how the file is named in error
+    messages."""
     problem = regular_file_problem(path)  # stat only: a FIFO must not block trimesh's open
     if problem is not None:
         raise WptError(f"{shown}: mesh file {problem}")
@@ -142,6 +182,8 @@ def load_mesh(path: Path, shown: str, translate=(0.0, 0.0, 0.0), scale=1.0):
         mesh = trimesh.load(str(path), force="mesh", process=False)
         verts = np.asarray(mesh.vertices, dtype=np.float64)
         faces = np.asarray(mesh.faces, dtype=np.int64)
+        uv = getattr(getattr(mesh, "visual", None), "uv", None)
+        uv = None if uv is None else np.asarray(uv, dtype=np.float64)
     except WptError:
         raise
     except Exception as exc:  # trimesh raises many kinds of errors for bad files
@@ -156,4 +198,9 @@ def load_mesh(path: Path, shown: str, translate=(0.0, 0.0, 0.0), scale=1.0):
     if not np.all(np.abs(verts) <= FLOAT32_MAX):  # NaN fails too
         raise WptError(f"{shown}: mesh has vertex coordinates outside the float32 range the renderer uses "
                        f"after scale/translate (magnitude at most {FLOAT32_MAX:.7g})")
-    return verts.astype(np.float32), faces.astype(np.int32), vertex_normals(verts, faces)
+    out = (verts.astype(np.float32), faces.astype(np.int32), vertex_normals(verts, faces))
+    if not with_uv:
+        return out
+    if uv is not None and (uv.shape != (len(verts), 2) or not np.all(np.isfinite(uv))):
+        uv = None  # not one finite pair per vertex: no tangents from it
+    return (*out, uv)

@@ -90,6 +90,28 @@ def check_roughness(values: Sequence[float]) -> tuple[float, ...]:
     return values
 
 
+def check_anisotropy(values: Sequence[float]) -> tuple[float, ...]:
+    """Ladder anisotropy values: each in [0, 1] (Burley's a), at most MAX_ROWS of them."""
+    values = tuple(float(v) for v in values)
+    if not values:
+        raise WptError("anisotropy: at least one value is needed")
+    check_anisotropy_count(len(values))
+    for v in values:
+        if not math.isfinite(v) or not 0.0 <= v <= 1.0:
+            raise WptError(f"anisotropy {v!r} is outside [0, 1]")
+    return values
+
+
+def check_anisotropy_count(n: int) -> int:
+    """``n`` if a ladder may have that many anisotropy values (one image row each)."""
+    return limits.check_cap("number of anisotropy values", n, limits.MAX_ROWS)
+
+
+def parse_anisotropy(text: str) -> tuple[float, ...]:
+    """The ladder's anisotropy values, in :func:`parse_roughness`'s syntax (A:B, A:B:N, a,b,...)."""
+    return parse_roughness(text, "anisotropy", check_anisotropy_count, check_anisotropy)
+
+
 def check_spp(spp: int) -> int:
     if isinstance(spp, bool) or not isinstance(spp, int) or spp <= 0:
         raise WptError(f"spp must be a positive integer (got {spp!r})")
@@ -136,56 +158,59 @@ def _decimal_round(x: float) -> float:
     return round(x, 10) + 0.0  # + 0.0 turns -0.0 into 0.0
 
 
-def parse_roughness(text: str) -> tuple[float, ...]:
+def parse_roughness(text: str, what: str = "roughness", check_count=None, check_values=None) -> tuple[float, ...]:
     """``A:B`` (step 0.1, both ends included), ``A:B:N`` (N evenly spaced values, both ends
     included) or a comma list ``a,b,c``. Values are rounded to 10 decimals to avoid float drift,
-    so ``0.1:0.9`` gives exactly (0.1, 0.2, ..., 0.9)."""
+    so ``0.1:0.9`` gives exactly (0.1, 0.2, ..., 0.9). ``what`` names the values in messages;
+    ``check_count`` and ``check_values`` default to the roughness checks."""
+    check_count = check_count or check_rung_count
+    check_values = check_values or check_roughness
     s = text.strip()
 
     def num(tok: str) -> float:
         try:
             v = float(tok)
         except ValueError:
-            raise WptError(f"roughness {text!r}: {tok.strip()!r} is not a number") from None
+            raise WptError(f"{what} {text!r}: {tok.strip()!r} is not a number") from None
         if not math.isfinite(v):
-            raise WptError(f"roughness {text!r}: {tok.strip()!r} is not a finite number")
+            raise WptError(f"{what} {text!r}: {tok.strip()!r} is not a finite number")
         return v
 
     if ":" in s:
         parts = s.split(":")
         if len(parts) not in (2, 3):
-            raise WptError(f"roughness {text!r}: expected A:B or A:B:N")
+            raise WptError(f"{what} {text!r}: expected A:B or A:B:N")
         a, b = num(parts[0]), num(parts[1])
         if b < a:
-            raise WptError(f"roughness range {text!r} is decreasing (A must be <= B)")
+            raise WptError(f"{what} range {text!r} is decreasing (A must be <= B)")
         for v in (a, b):  # before the count: a range beyond [0, 1] could be any length
             if not 0.0 <= v <= 1.0:
-                raise WptError(f"roughness {v!r} is outside [0, 1]")
+                raise WptError(f"{what} {v!r} is outside [0, 1]")
         if len(parts) == 2:
             steps = (b - a) / 0.1
             k = round(steps)
             if abs(steps - k) > 1e-6:
-                raise WptError(f"roughness range {text!r}: B - A is not a multiple of the step 0.1 (use A:B:N)")
-            check_rung_count(k + 1)
+                raise WptError(f"{what} range {text!r}: B - A is not a multiple of the step 0.1 (use A:B:N)")
+            check_count(k + 1)
             values = tuple(_decimal_round(a + 0.1 * i) for i in range(k + 1))
         else:
             try:
                 count = int(parts[2])
             except ValueError:
-                raise WptError(f"roughness range {text!r}: N {parts[2].strip()!r} is not an integer") from None
+                raise WptError(f"{what} range {text!r}: N {parts[2].strip()!r} is not an integer") from None
             if count <= 0:
-                raise WptError(f"roughness range {text!r}: N must be a positive integer")
-            check_rung_count(count)  # before the list is built
+                raise WptError(f"{what} range {text!r}: N must be a positive integer")
+            check_count(count)  # before the list is built
             if count == 1:
                 if a != b:
-                    raise WptError(f"roughness range {text!r}: N = 1 needs A == B")
+                    raise WptError(f"{what} range {text!r}: N = 1 needs A == B")
                 values = (_decimal_round(a),)
             else:
                 values = tuple(_decimal_round(a + (b - a) * i / (count - 1)) for i in range(count))
     else:
-        check_rung_count(s.count(",") + 1)
+        check_count(s.count(",") + 1)
         toks = s.split(",")
         if not s or any(not t.strip() for t in toks):
-            raise WptError(f"roughness {text!r}: empty value in list")
+            raise WptError(f"{what} {text!r}: empty value in list")
         values = tuple(_decimal_round(num(t)) for t in toks)
-    return check_roughness(values)
+    return check_values(values)

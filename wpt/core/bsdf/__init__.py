@@ -55,17 +55,19 @@ class BsdfFunctions(NamedTuple):
     stochastic: bool = False
 
 
-def make_bsdf(ndfs, kinds=tuple(names.MATERIAL_KINDS), multiscatter=("none",)) -> BsdfFunctions:
+def make_bsdf(ndfs, kinds=tuple(names.MATERIAL_KINDS), multiscatter=("none",), anisotropic: bool = False
+              ) -> BsdfFunctions:
     """The Warp functions of the given kinds (names) on the given :class:`wpt.core.ndf.Ndf` bundles,
-    with the conductor's multiple-scattering modes ``multiscatter`` (names); a material's ``ndf``
-    id indexes ``ndfs``. Kinds, NDFs and modes not given are not compiled in."""
+    with the conductor's multiple-scattering modes ``multiscatter`` (names) and, if
+    ``anisotropic``, the anisotropic lobe; a material's ``ndf`` id indexes ``ndfs``. Kinds, NDFs,
+    modes and anisotropy not given are not compiled in."""
     kinds = sorted(set(kinds), key=kind_id)
     multiscatter = tuple(m for m in names.MULTISCATTER if m in set(multiscatter) | {"none"})
     ids = [kind_id(k) for k in kinds]
-    lobe = microfacet.make_lobe(ndfs)
+    lobe = microfacet.make_lobe(ndfs, anisotropic)
     fns = [kind(k).make(lobe, multiscatter) for k in kinds]
     n_kinds = len(kinds)
-    tag = _warp.config_tag("bsdf", [n.name for n in ndfs], multiscatter,
+    tag = _warp.config_tag("bsdf", [n.name for n in ndfs], multiscatter, bool(anisotropic),
                            *(_warp.module_source(kind(k).make) for k in kinds))
 
     @wp.func
@@ -136,8 +138,8 @@ def material_records(material, ndf_names) -> tuple[np.ndarray, np.ndarray]:
     NDFs ``ndf_names``."""
     m = material
     idx = ndf_names.index(m.ndf) if m.ndf in ndf_names else 0
-    return (ids_record(m.kind, idx, m.sampler, m.masking, m.fresnel, m.multiscatter),
-            params_record(m.alpha, m.eta, m.k, m.base, m.coat_ior))
+    return (ids_record(m.kind, idx, m.sampler, m.masking, m.fresnel, m.multiscatter, m.anisotropic),
+            params_record(m.alpha, m.eta, m.k, m.base, m.coat_ior, m.alphas()))
 
 
 def material_row(material) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 A material reaches the Warp functions as two typed records at index ``m``: ``ids[m]``, a
 :class:`MaterialIds` struct of integer ids (kind, NDF, sampler, masking, Fresnel mode,
-multiple-scattering mode), and
+multiple-scattering mode, whether it is anisotropic), and
 ``par[m, P_*]``, a row of float parameters (generic over float32/float64, like every BSDF
 function). ``tab[m]`` is the material's row of :mod:`wpt.core.tables`.
 
@@ -41,9 +41,11 @@ assert names.FRESNEL_MODES == ("conductor", "one")
 MS_NONE, MS_TURQUIN, MS_KULLA_CONTY, MS_RANDOM_WALK = range(4)
 assert names.MULTISCATTER == ("none", "turquin", "kulla-conty", "random-walk")
 
-# Columns of a material's float parameters.
-P_ALPHA, P_ETA, P_K, P_BASE, P_IOR = 0, 1, 4, 7, 10
-P_WIDTH = 11
+# Columns of a material's float parameters. P_ALPHA is the isotropic alpha (for an anisotropic
+# material sqrt(alpha_x alpha_y), which decides the delta lobe); P_ALPHA_X and P_ALPHA_Y are the
+# two roughnesses along the tangent and the bitangent (both P_ALPHA where it is isotropic).
+P_ALPHA, P_ETA, P_K, P_BASE, P_IOR, P_ALPHA_X, P_ALPHA_Y = 0, 1, 4, 7, 10, 11, 12
+P_WIDTH = 13
 
 
 @wp.struct
@@ -57,6 +59,7 @@ class MaterialIds:
     masking: int
     fresnel: int
     multiscatter: int
+    anisotropic: int  # 1: alpha_x != alpha_y (the stretched lobe, wpt.core.bsdf.anisotropic)
 
 
 @wp.func
@@ -89,7 +92,7 @@ class MaterialKind:
 
 
 def ids_record(kind: str, ndf_index: int, sampler: str, masking: str, fresnel: str,
-               multiscatter: str = "none") -> np.ndarray:
+               multiscatter: str = "none", anisotropic: bool = False) -> np.ndarray:
     """One :class:`MaterialIds` record as a numpy structured scalar."""
     rec = np.zeros(1, MaterialIds.numpy_dtype())
     rec["kind"] = list(names.MATERIAL_KINDS).index(kind)
@@ -98,13 +101,16 @@ def ids_record(kind: str, ndf_index: int, sampler: str, masking: str, fresnel: s
     rec["masking"] = list(names.MASKINGS).index(masking)
     rec["fresnel"] = names.FRESNEL_MODES.index(fresnel)
     rec["multiscatter"] = names.MULTISCATTER.index(multiscatter)
+    rec["anisotropic"] = int(bool(anisotropic))
     return rec
 
 
-def params_record(alpha: float, eta, k, base, ior: float) -> np.ndarray:
-    """One row of float parameters (see the P_* columns), float64."""
+def params_record(alpha: float, eta, k, base, ior: float, alpha_xy=None) -> np.ndarray:
+    """One row of float parameters (see the P_* columns), float64; ``alpha_xy`` (alpha_x, alpha_y)
+    defaults to (alpha, alpha)."""
     rec = np.zeros(P_WIDTH)
     rec[P_ALPHA] = alpha
+    rec[P_ALPHA_X], rec[P_ALPHA_Y] = (alpha, alpha) if alpha_xy is None else alpha_xy
     rec[P_ETA : P_ETA + 3] = eta
     rec[P_K : P_K + 3] = k
     rec[P_BASE : P_BASE + 3] = base

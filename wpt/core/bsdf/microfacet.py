@@ -15,6 +15,9 @@ integrates to the acceptance probability and ``pdf`` is the density of the accep
 
 :func:`make_lobe` generates the lobe for a list of NDFs: the NDF dispatch (``wp.static`` over the
 NDFs the kernel holds, by the material's NDF id) and the lobe's eval, pdf and sample direction.
+Built ``anisotropic``, the lobe reads an anisotropic material's D, Lambda and samplers from
+:mod:`wpt.core.bsdf.anisotropic` (alpha_x along the frame's x axis, the tangent); built without,
+it holds no anisotropic code.
 """
 
 from __future__ import annotations
@@ -29,6 +32,8 @@ from wpt.core.bsdf.material import (
     MASK_SEP,
     MASK_VCAV,
     P_ALPHA,
+    P_ALPHA_X,
+    P_ALPHA_Y,
     P_ETA,
     P_IOR,
     P_K,
@@ -38,6 +43,7 @@ from wpt.core.bsdf.material import (
     MaterialIds,
     param3,
 )
+from wpt.core.bsdf import anisotropic as aniso
 from wpt.core.ndf._common import dcos_density, vndf_density
 from wpt.core.shading import (
     DELTA_ALPHA,
@@ -55,8 +61,9 @@ from wpt.core.shading import (
 class Lobe(NamedTuple):
     """What :func:`make_lobe` generates: the NDF dispatchers ``d``, ``smith_lambda``, ``sample_wm``,
     ``pdf_wm`` (by NDF id), the lobe's ``lambda_o``, ``eval_pdf``, ``sample_dir`` and ``fresnel``,
-    and ``ndfs``, the :class:`wpt.core.ndf.Ndf` bundles it was built for (a material's NDF id
-    indexes them)."""
+    ``ndfs``, the :class:`wpt.core.ndf.Ndf` bundles it was built for (a material's NDF id
+    indexes them), and ``stretched``: the anisotropic :class:`wpt.core.bsdf.anisotropic.Stretched`
+    functions (None when built isotropic)."""
 
     d: Any
     smith_lambda: Any
@@ -67,6 +74,7 @@ class Lobe(NamedTuple):
     sample_dir: Any
     fresnel: Any
     ndfs: tuple
+    stretched: Any = None
 
 
 def _ndf_dispatch(ndfs):
@@ -144,15 +152,52 @@ def fresnel(mode: int, cos_d: Any, par: wp.array2d(dtype=Any), m: int, like: Any
     return type(like)(f, f, f)
 
 
-def make_lobe(ndfs) -> Lobe:
+def _facet_functions(ndf_d, ndf_lambda, ndf_sample, stretched):
+    """(facet_d, facet_lambda, facet_sample): a material's D, Lambda and normal sampler, the
+    stretched ones where it is anisotropic (``stretched`` not None), the NDF's at its alpha
+    otherwise."""
+    anisotropic = stretched is not None
+
+    @wp.func
+    def facet_d(ndf: int, wm: Any, alpha: Any, ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any), m: int,
+                tab: wp.array2d(dtype=Any)):
+        if wp.static(anisotropic):
+            if ids[m].anisotropic != 0:
+                return wp.static(stretched.d)(ndf, wm, par[m, P_ALPHA_X], par[m, P_ALPHA_Y], tab, m)
+        return ndf_d(ndf, wm, alpha, tab, m)
+
+    @wp.func
+    def facet_lambda(ndf: int, w: Any, alpha: Any, ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any),
+                     m: int, tab: wp.array2d(dtype=Any)):
+        if wp.static(anisotropic):
+            if ids[m].anisotropic != 0:
+                return wp.static(stretched.smith_lambda)(ndf, w, par[m, P_ALPHA_X], par[m, P_ALPHA_Y], tab, m)
+        return ndf_lambda(ndf, w, alpha, tab, m)
+
+    @wp.func
+    def facet_sample(ndf: int, sampler: int, wo: Any, u1: Any, u2: Any, alpha: Any,
+                     ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
+        if wp.static(anisotropic):
+            if ids[m].anisotropic != 0:
+                return wp.static(stretched.sample_wm)(ndf, sampler, wo, u1, u2, par[m, P_ALPHA_X], par[m, P_ALPHA_Y],
+                                                      tab, m)
+        return ndf_sample(ndf, sampler, wo, u1, u2, alpha, tab, m)
+
+    return facet_d, facet_lambda, facet_sample
+
+
+def make_lobe(ndfs, anisotropic: bool = False) -> Lobe:
     """The rough specular lobe over the given :class:`wpt.core.ndf.Ndf` bundles (a material's
-    ``ndf`` id indexes this list)."""
+    ``ndf`` id indexes this list); ``anisotropic`` compiles in the stretched functions for
+    materials whose alpha_x and alpha_y differ."""
     ndfs = tuple(ndfs)
     ndf_d, ndf_lambda, ndf_sample, ndf_pdf, ndf_density = _ndf_dispatch(list(ndfs))
+    stretched = aniso.make_stretched(ndf_d, ndf_lambda, ndf_sample, ndf_density) if anisotropic else None
+    facet_d, facet_lambda, facet_sample = _facet_functions(ndf_d, ndf_lambda, ndf_sample, stretched)
 
     @wp.func
     def masking_g2(masking: int, ndf: int, wo: Any, wi: Any, wm: Any, do: Any, lo: Any, alpha: Any,
-                   tab: wp.array2d(dtype=Any), m: int):
+                   ids: wp.array(dtype=MaterialIds), par: wp.array2d(dtype=Any), m: int, tab: wp.array2d(dtype=Any)):
         """G2 of the material's masking form (0 unless wi.wm > 0; wo.wm = ``do`` > 0)."""
         zero = type(do)(0.0)
         one = type(do)(1.0)
@@ -163,7 +208,7 @@ def make_lobe(ndfs) -> Lobe:
             if masking == MASK_VCAV:
                 g = wp.min(one, wp.min(two * wm[2] * wo[2] / do, two * wm[2] * wi[2] / do))
             else:
-                li = ndf_lambda(ndf, wi, alpha, tab, m)
+                li = facet_lambda(ndf, wi, alpha, ids, par, m, tab)
                 if masking == MASK_SEP:
                     g = one / ((one + lo) * (one + li))
                 else:
@@ -194,14 +239,14 @@ def make_lobe(ndfs) -> Lobe:
         if wm[2] <= zero or do <= zero:  # guard: spec-wm-backfacing
             return res, pdf
         ndf = ids[m].ndf
-        dm = ndf_d(ndf, wm, alpha, tab, m)
+        dm = facet_d(ndf, wm, alpha, ids, par, m, tab)
         if not hemi:
             pdf = ndf_density(ndf, sampler, wo, wm, dm, lo) / (type(alpha)(4.0) * do)
             if wp.isinf(pdf):  # guard: spec-pdf-overflow (wo.wm ~1e-38: pdf/(4 wo.wm) exceeds float32; sample rejects 0)
                 pdf = zero
         if dm <= zero:  # guard: spec-eval-d-zero
             return res, pdf
-        g = masking_g2(ids[m].masking, ndf, wo, wi, wm, do, lo, alpha, tab, m)
+        g = masking_g2(ids[m].masking, ndf, wo, wi, wm, do, lo, alpha, ids, par, m, tab)
         f = fresnel(fresnel_mode, do, par, m, wo)
         return f * (dm * g / (type(alpha)(4.0) * wo[2])), pdf
 
@@ -214,7 +259,7 @@ def make_lobe(ndfs) -> Lobe:
             return sample_cosine_hemisphere(u1, u2, wo)
         if sampler == SAMPLER_UNIFORM:
             return sample_uniform_hemisphere(u1, u2, wo)
-        wm = ndf_sample(ids[m].ndf, sampler, wo, u1, u2, par[m, P_ALPHA], tab, m)
+        wm = facet_sample(ids[m].ndf, sampler, wo, u1, u2, par[m, P_ALPHA], ids, par, m, tab)
         return reflect(wo, wm)
 
     @wp.func
@@ -225,7 +270,7 @@ def make_lobe(ndfs) -> Lobe:
         if alpha < type(alpha)(DELTA_ALPHA):
             return type(wo[0])(0.0)
         if ids[m].masking != MASK_VCAV or ids[m].sampler == SAMPLER_VNDF:
-            return ndf_lambda(ids[m].ndf, wo, alpha, tab, m)
+            return facet_lambda(ids[m].ndf, wo, alpha, ids, par, m, tab)
         return type(wo[0])(0.0)
 
-    return Lobe(ndf_d, ndf_lambda, ndf_sample, ndf_pdf, lambda_o, eval_pdf, sample_dir, fresnel, ndfs)
+    return Lobe(ndf_d, ndf_lambda, ndf_sample, ndf_pdf, lambda_o, eval_pdf, sample_dir, fresnel, ndfs, stretched)

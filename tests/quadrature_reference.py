@@ -207,3 +207,22 @@ def beckmann_visible_slope(cos_o, alpha, u1):
             hi = mid
     return 0.5 * (lo + hi)
 
+
+
+def stretched_grid(wo, alpha_x, alpha_y, region="all", **grid):
+    """A rule over microfacet normals h for an anisotropic NDF: :func:`h_grid` at alpha = 1 about
+    the stretched wo' = normalize(alpha_x wo_x, alpha_y wo_y, wo_z) (rotated to wo''s azimuth),
+    carried to h = normalize(A h'), A = diag(alpha_x, alpha_y, 1), with the solid-angle Jacobian
+    dw_h / dw_h' = alpha_x alpha_y / |A h'|^3. A change of variables, so a valid rule for any
+    integrand; it clusters the nodes in the anisotropic lobe, and the region "visible" maps to
+    wo.h > 0 exactly (wo.h and (A wo).h' have the same sign)."""
+    a = np.array([alpha_x, alpha_y, 1.0])
+    ws = np.asarray(wo, float) * a
+    ws /= np.linalg.norm(ws)
+    theta, phi = np.arccos(np.clip(ws[2], -1, 1)), np.arctan2(ws[1], ws[0])
+    h1, w1 = h_grid(theta, 1.0, region, **grid)
+    c, s = np.cos(phi), np.sin(phi)
+    h1 = np.stack([c * h1[:, 0] - s * h1[:, 1], s * h1[:, 0] + c * h1[:, 1], h1[:, 2]], 1)
+    ah = h1 * a
+    n = np.linalg.norm(ah, axis=1)
+    return ah / n[:, None], w1 * alpha_x * alpha_y / n**3

@@ -53,6 +53,12 @@ def add_parser(sub, formatter_class) -> None:
          shown_default="0.1:0.9, or the scene's [ladder] roughness",
          help="Ladder roughness values in [0, 1]: A:B steps by 0.1 including both ends, A:B:N gives N "
               "evenly spaced values including both ends, or a comma list; alpha = roughness squared.")
+    _add(r, "--anisotropy", metavar="A:B|A:B:N|a[,a...]", default=None,
+         shown_default="none (isotropic), or the scene's [ladder] anisotropy",
+         help="Ladder anisotropy values a in [0, 1], same syntax as --roughness: one row per value, bottom to "
+              "top, every --rows row once per value, so --roughness and --anisotropy make a grid. "
+              "alpha_x = alpha / sqrt(1 - 0.9 a) along the spheres' azimuth, alpha_y = alpha sqrt(1 - 0.9 a) "
+              "along their meridians; for beckmann, trowbridge_reitz and ggx.")
     _add(r, "--spp", type=int, metavar="N", default=None, shown_default="64, or the scene's",
          help="Samples per pixel.")
     _add(r, "--seed", type=int, metavar="N", default=None, shown_default="0, or the scene's",
@@ -98,6 +104,7 @@ def _plan(args) -> tuple[list, dict]:
 
     # Pure parsing first: these need neither the registries nor any file.
     roughness = sc.parse_roughness(args.roughness) if args.roughness is not None else None
+    anisotropy = sc.parse_anisotropy(args.anisotropy) if args.anisotropy is not None else None
     resolution = parse_resolution(args.resolution) if args.resolution is not None else None
     if args.spp is not None:
         sc.check_spp(args.spp)
@@ -132,7 +139,7 @@ def _plan(args) -> tuple[list, dict]:
                     material=args.material or "gold", rows=rows or ("metal",), sampler=args.sampler,
                     masking=args.masking or "height-correlated",
                     spp=args.spp if args.spp is not None else 64,
-                    seed=args.seed if args.seed is not None else 0, multiscatter=mode,
+                    seed=args.seed if args.seed is not None else 0, multiscatter=mode, anisotropy=anisotropy,
                 ))
     else:
         label = str(args.scene)
@@ -141,6 +148,7 @@ def _plan(args) -> tuple[list, dict]:
                 scenes.append(sc.load_scene(
                     args.scene, ndf=n, roughness=roughness, material=args.material, rows=rows,
                     sampler=args.sampler, masking=args.masking, spp=args.spp, seed=args.seed, multiscatter=mode,
+                    anisotropy=anisotropy,
                 ))
     if modes is not None and modes != ["none"] and not any(m.kind == "conductor" for m in scenes[0].materials):
         raise WptError(f"--multiscatter {args.multiscatter!r}: the scene has no conductor (the modes apply to "

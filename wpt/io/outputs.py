@@ -19,17 +19,25 @@ def _is_regular(values: Sequence[float]) -> bool:
     return step > 0 and all(abs((values[i + 1] - values[i]) - step) <= 1e-9 for i in range(len(values) - 1))
 
 
-def roughness_tag(values: Sequence[float]) -> str:
+def roughness_tag(values: Sequence[float], prefix: str = "r") -> str:
     """``r0.1-0.9x9`` for evenly spaced values, ``r0.1_0.3_0.4`` for up to 5 others, else
-    ``rA-BxN-<hash>``."""
+    ``rA-BxN-<hash>`` (``prefix`` in place of ``r``: ``a`` for anisotropy)."""
     if len(values) == 1:
-        return f"r{values[0]!r}"
+        return f"{prefix}{values[0]!r}"
     if _is_regular(values):
-        return f"r{values[0]!r}-{values[-1]!r}x{len(values)}"
+        return f"{prefix}{values[0]!r}-{values[-1]!r}x{len(values)}"
     if len(values) <= 5:
-        return "r" + "_".join(repr(v) for v in values)
+        return prefix + "_".join(repr(v) for v in values)
     digest = hashlib.sha1(",".join(repr(v) for v in values).encode()).hexdigest()[:6]
-    return f"r{values[0]!r}-{values[-1]!r}x{len(values)}-{digest}"
+    return f"{prefix}{values[0]!r}-{values[-1]!r}x{len(values)}-{digest}"
+
+
+def anisotropy_values(scene) -> list[float]:
+    """The ladder's anisotropy values in the order given (each once), or the distinct anisotropy
+    of a general scene's anisotropic materials; [] for an isotropic scene."""
+    if scene.ladder is not None:
+        return unique(scene.ladder.anisotropy)
+    return unique(m.anisotropy for m in scene.materials if m.anisotropic)
 
 
 def unique(items) -> list:
@@ -63,6 +71,8 @@ def output_stem(scene, resolution: tuple[int, int] | None, file_tag: str | None 
 
         row_mats = unique(ladder_row_materials(scene))
         parts = [name, scene.ladder.ndf, roughness_tag(scene.ladder.roughness), "-".join(row_mats)]
+        if scene.ladder.anisotropy:
+            parts.insert(3, roughness_tag(anisotropy_values(scene), "a"))
     else:
         parts = [name]
         if micro:
@@ -96,7 +106,7 @@ def image_metadata(scene, *, scene_label: str, material: str, render_seconds: fl
         roughness = tuple(m.roughness for m in micro)
         alpha = tuple(m.alpha for m in micro)
         rows = "none"  # OpenImageIO drops empty strings
-    return {
+    meta = {
         "wpt:version": __version__,
         "wpt:ndf": ndf,
         "wpt:roughness": ",".join(repr(float(v)) for v in roughness),
@@ -118,3 +128,21 @@ def image_metadata(scene, *, scene_label: str, material: str, render_seconds: fl
         "wpt:scene_digest": spec_digest(scene),
         "wpt:command": command,
     }
+    meta.update(_anisotropy_metadata(scene, micro))
+    return meta
+
+
+def _anisotropy_metadata(scene, micro) -> dict:
+    """``wpt:anisotropy`` (the ladder's value per image row, bottom first) and, for a general
+    scene with anisotropic materials, ``wpt:alpha_x``/``wpt:alpha_y`` per microfacet material;
+    nothing for an isotropic scene."""
+    if scene.ladder is not None:
+        if not scene.ladder.anisotropy:
+            return {}
+        return {"wpt:anisotropy": ",".join(repr(float(a)) for a in scene.ladder.anisotropy)}
+    if not any(m.anisotropic for m in micro):
+        return {}
+    xy = [m.alphas() for m in micro]
+    return {"wpt:anisotropy": ",".join(repr(float(m.anisotropy)) for m in micro),
+            "wpt:alpha_x": ",".join(repr(float(x)) for x, _y in xy),
+            "wpt:alpha_y": ",".join(repr(float(y)) for _x, y in xy)}

@@ -13,7 +13,10 @@ Geometry conventions (the renderer relies on them):
 * a triangle's geometric normal follows the right-hand rule on its winding;
 * icosphere normals are the analytic ``v / |v|`` of the unit icosphere (exact, not averaged);
   meshes loaded from files get area-weighted vertex normals accumulated from face normals
-  (``np.add.at``), because trimesh drops normals stored in files.
+  (``np.add.at``), because trimesh drops normals stored in files;
+* anisotropic materials' alpha_x runs along the objects' tangents: spheres axis x (p - c) (growing
+  azimuth about ``tangent_axis``, +y by default), planes their u axis, meshes dp/du of their uvs
+  where the file has them, else the sphere rule about the bounding box's centre.
 """
 
 from wpt.scene.files import (  # noqa: F401
@@ -47,8 +50,11 @@ from wpt.scene.meshes import (  # noqa: F401
     ICOSPHERE_SUBDIVISIONS,
     icosphere,
     load_mesh,
+    plane_tangents,
     quad,
     quad_frame,
+    radial_tangents,
+    uv_tangents,
     vertex_normals,
 )
 from wpt.scene.transforms import spec_digest, with_render_settings, with_resolution  # noqa: F401
@@ -66,6 +72,7 @@ from wpt.scene.validate import (  # noqa: F401
     check_spp,
     masking_names,
     ndf_names,
+    parse_anisotropy,
     parse_roughness,
     resolve_sampler,
 )

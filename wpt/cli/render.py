@@ -190,6 +190,9 @@ def run(args) -> int:
         from wpt.io import images as image_io
         from wpt.render.renderer import render  # imported lazily: it pulls in Warp and the kernels
         for scene, stem in plan:
+            note = tangent_note(scene)
+            if note:
+                print(note, file=sys.stderr, flush=True)
             t0 = time.perf_counter()
             res = render(scene, threads=info["threads"], device=args.device, progress=progress, accel=args.accel)
             image = res.image
@@ -228,6 +231,18 @@ def run(args) -> int:
             print("wpt: interrupted; nothing written", file=sys.stderr)
         return EXIT_INTERRUPTED
     return 0
+
+
+def tangent_note(scene) -> str | None:
+    """The log line naming where each anisotropic object's tangents came from (``radial``: the
+    sphere rule, ``plane``: the rectangle's u axis, ``uv``: the mesh's texture coordinates);
+    None when nothing in the scene is anisotropic. A ladder's spheres are always radial."""
+    if scene.ladder is not None:
+        return None
+    used = [o for o in scene.objects if scene.materials[o.material].anisotropic]
+    if not used:
+        return None
+    return "wpt: tangents: " + ", ".join(f"{o.name} {o.tangent_rule or 'radial'}" for o in used)
 
 
 def _isatty(stream) -> bool:

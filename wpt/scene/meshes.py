@@ -155,8 +155,9 @@ def uv_tangents(vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray, normals
     t = np.asarray(uv, np.float64)
     e1, e2 = v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]
     d1, d2 = t[f[:, 1]] - t[f[:, 0]], t[f[:, 2]] - t[f[:, 0]]
-    # dp/du * det: the face's tangent scaled by its signed uv area (mirrored uvs flip the sign)
-    tf = e1 * d2[:, 1:2] - e2 * d1[:, 1:2]
+    # dp/du = (e1 dv2 - e2 dv1) / det; times |det|, the face's uv area, as its weight
+    det = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
+    tf = (e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) * np.sign(det)[:, None]
     acc = np.zeros_like(v)
     np.add.at(acc, f.reshape(-1), np.repeat(tf, 3, axis=0))
     n = np.asarray(normals, np.float64)

@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 import pytest
-
 import quadrature_reference as ref
+
 from wpt import cli
 from wpt.core import albedo, tables
 

@@ -250,7 +250,8 @@ def test_sample_weight_is_eval_over_pdf_and_finite_at_the_extremes(kind, name):
             b = wpt.bsdf.make(kind, ndf=name, sampler=sampler, **spec)
             wi, weight, pdf = b.sample(wo, rng.random((len(wo), 2), dtype=np.float32))
             tag = f"{sampler} {spec}"
-            if not (np.all(np.isfinite(weight)) and np.all(weight >= 0) and np.all(np.isfinite(pdf)) and np.all(pdf >= 0)):
+            finite = np.all(np.isfinite(weight)) and np.all(np.isfinite(pdf))
+            if not (finite and np.all(weight >= 0) and np.all(pdf >= 0)):
                 problems.append(f"{tag}: non-finite or negative weight/pdf")
                 continue
             failed = np.all(wi == 0, axis=1)
@@ -300,3 +301,74 @@ def test_bad_anisotropy_is_one_clear_error(call, message):
     with pytest.raises(WptError) as e:
         call()
     assert message in str(e.value)
+
+
+# --- multiple scattering ------------------------------------------------------------------------
+
+
+def _albedo(b, wo):
+    """∫ f(ωo, ωi) cos θi dωi of a float64 BSDF at one ωo, deterministic: the stretched product rule
+    over microfacet normals of wpt.core.albedo (full azimuth: the integrand has no symmetry about
+    ωo here), ωi = reflect(ωo, h), dωi = 4 (ωo·h) dωh, on the normals with ωo·h > 0 whose ωi lies
+    above the horizon (the change of variables covers every ωi above it)."""
+    from wpt.core.albedo import _stretched_rule
+
+    h, w = _stretched_rule(b.alpha_x, b.alpha_y)
+    wi = 2 * (h @ wo)[:, None] * h - wo
+    keep = (wi[:, 2] > 0) & (h @ wo > 0)
+    f = b.eval(tile(wo, keep.sum()), wi[keep])[:, 0]
+    return float(np.sum(f * w[keep] * 4 * (h[keep] @ wo)))
+
+
+@pytest.mark.parametrize("mode", ("turquin", "kulla-conty"))
+@pytest.mark.parametrize("name", ("ggx", "beckmann"))
+def test_compensated_anisotropic_albedo_is_one(name, mode):
+    # With F = 1 the albedo of Turquin's and Kulla-Conty's lobe is 1, now that the table is the
+    # anisotropic lobe's own loss at 9 azimuths of ωo (interpolated in between: φo = 30° and 60°
+    # are off the slices): within 2e-3 for α ∈ {0.25, 1}, a = 0.9 (α_x/α_y = 10), θo up to 85°.
+    # The rule here integrates the single-scattering lobe to ~1e-4; the rest is the table's
+    # interpolation in μ and φ (docs/energy.md).
+    bad = []
+    for alpha in (0.25, 1.0):
+        b = wpt.bsdf.make("conductor", ndf=name, alpha=alpha, anisotropy=0.9, fresnel="one", multiscatter=mode,
+                          precision="float64")
+        for th in (0.0, 45.0, 75.0, 85.0):
+            for ph in ((0.0,) if th == 0 else (0.0, 30.0, 60.0, 90.0)):
+                e = _albedo(b, sph(th, ph))
+                if abs(e - 1) > 2e-3:
+                    bad.append(f"alpha={alpha} theta_o={th} phi_o={ph}: {e:.5f}")
+    assert not bad, f"{name}/{mode}: " + "; ".join(bad)
+
+
+def test_anisotropic_albedo_table_matches_direct_quadrature():
+    # The kernel's loss, interpolated in μ (t) and φ between the table's nodes, against the direct
+    # quadrature (wpt.core.albedo.anisotropic_lobe_albedo) at off-node directions: within 1.5e-3
+    # for GGX α = 0.5, a = 0.9; and that quadrature moves by less than 7e-4 on a rule twice as fine.
+    from wpt.core import albedo
+
+    b = wpt.bsdf.make("conductor", ndf="ggx", alpha=0.5, anisotropy=0.9, fresnel="one", multiscatter="turquin",
+                      precision="float64")
+    wo = np.array([sph(th, ph) for th in (20.0, 55.0, 80.0) for ph in (5.6, 33.0, 61.0, 84.4)])
+    direct = albedo.anisotropic_lobe_albedo("ggx", b.alpha_x, b.alpha_y, "height-correlated", wo)
+    # Turquin's f cos with F = 1 is f_ss cos / E_table(ωo): its albedo is E_direct / E_table
+    table = np.array([direct[i] / _albedo(b, wo[i]) for i in range(len(wo))])
+    assert np.max(np.abs(table - direct)) < 1.5e-3, np.abs(table - direct)
+    old = albedo.ANISO_THETA_NODES, albedo.ANISO_PHI_NODES
+    try:
+        albedo.ANISO_THETA_NODES, albedo.ANISO_PHI_NODES = 2 * old[0], 2 * old[1]
+        fine = albedo.anisotropic_lobe_albedo("ggx", b.alpha_x, b.alpha_y, "height-correlated", wo[::3])
+    finally:
+        albedo.ANISO_THETA_NODES, albedo.ANISO_PHI_NODES = old
+    assert np.max(np.abs(fine - direct[::3])) < 7e-4
+
+
+@pytest.mark.parametrize("name", NDFS)
+def test_kulla_conty_stays_reciprocal_with_anisotropy(name):
+    # f_ms uses 1 - E(ωo) and 1 - E(ωi) from the same azimuth-sliced table: f(ωo, ωi) = f(ωi, ωo)
+    # (float64, rtol 1e-9 scaled by |ωo + ωi|² as above).
+    rng = np.random.default_rng(seed_of("kc-recip", name))
+    wo, wi = random_dirs(rng, 2000), random_dirs(rng, 2000)
+    b = wpt.bsdf.make("conductor", ndf=name, alpha=0.4, anisotropy=0.9, multiscatter="kulla-conty", precision="float64")
+    f1, f2 = b.eval(wo, wi) / wi[:, 2:3], b.eval(wi, wo) / wo[:, 2:3]
+    err = np.max(np.abs(f1 - f2) / np.maximum(np.abs(f1), 1e-300), axis=1) * np.minimum(1.0, np.sum((wo + wi) ** 2, 1))
+    assert err.max() < 1e-9

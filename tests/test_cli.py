@@ -186,10 +186,8 @@ def test_bad_scene_file_key(tmp_path, capsys):
     rc, out, err = run(["render", "--scene", str(p), "--out", str(tmp_path / "out")], capsys)
     assert rc == 2 and out == ""
     assert err.strip() == (f"wpt: error: {p}: unknown key 'materials.white.roughnes' (allowed: kind, preset, eta, "
-                           "k, fresnel, ndf, roughness, alpha, sampler, masking, base, coat_ior, multiscatter, anisotropy, alpha_x, "
-                               "alpha_y); did "
-                           "you mean "
-                           "'roughness'?")
+                           "k, fresnel, ndf, roughness, alpha, sampler, masking, base, coat_ior, multiscatter, "
+                           "anisotropy, alpha_x, alpha_y); did you mean 'roughness'?")
     assert files_in(tmp_path) == ["x.toml"]
 
 

@@ -307,7 +307,7 @@ def test_white_furnace_render(alpha):
 
 # --- the default mode compiles nothing of it ---------------------------------------------------
 
-MS_MARKERS = {"turquin": "turquin_scale(lost_o, tab, m, f)", "kulla-conty": "kc_eval(lost_o, wi, tab, m)",
+MS_MARKERS = {"turquin": "turquin_scale(lost_o, tab, m, f)", "kulla-conty": "kc_eval(lost_o, wi, ids, tab, m)",
               "random-walk": "sample_walk(wo, lo, ids, par, m, tab, seed)"}
 
 

@@ -39,9 +39,10 @@ ROUGHNESS = np.linspace(0.0, 1.0, 33)
 
 
 @functools.cache
-def _lobe_eval_kernel():
-    """A float64 kernel that evaluates the microfacet lobe alone, over every registered NDF."""
-    lobe = microfacet.make_lobe(list(ndf.REGISTRY.values()))
+def _lobe_eval_kernel(anisotropic: bool = False):
+    """A float64 kernel that evaluates the microfacet lobe alone, over every registered NDF (with
+    the anisotropic lobe compiled in, ``anisotropic``)."""
+    lobe = microfacet.make_lobe(list(ndf.REGISTRY.values()), anisotropic)
 
     @wp.kernel(enable_backward=False, module="unique")
     def lobe_eval(fresnel_mode: int, wo: wp.array(dtype=wp.vec3d), wi: wp.array(dtype=wp.vec3d),
@@ -78,16 +79,68 @@ def lobe_albedo(ndf_name: str, alpha: float, masking: str, mu=MU, fresnel_mode: 
     ids = ids_record("conductor", ndf.NDFS.index(ndf_name), names.default_sampler(ndf_name), masking, "one")
     par = params_record(alpha, (0, 0, 0), (0, 0, 0), (0, 0, 0), ior)
     row = ndf.table_row(ndf_name, float(alpha))  # the lobe needs its NDF's tables (phong, gaussian)
-    wo, wi = np.concatenate(wos), np.concatenate(wis)
+    f = _eval_lobe(fresnel_mode, np.concatenate(wos), np.concatenate(wis), ids, par, row)[:, 0] * np.concatenate(ws)
+    return np.add.reduceat(f, np.concatenate([[0], np.cumsum(sizes)[:-1]]))
+
+
+def _eval_lobe(fresnel_mode: int, wo: np.ndarray, wi: np.ndarray, ids, par, row, anisotropic: bool = False):
+    """The lobe's f cos_i (N, 3) in float64 at the pairs (wo, wi) of one material's records."""
     _warp.init()
     out = wp.zeros(len(wo), dtype=wp.vec3d, device="cpu")
-    wp.launch(_lobe_eval_kernel(), dim=len(wo), device="cpu",
+    wp.launch(_lobe_eval_kernel(anisotropic), dim=len(wo), device="cpu",
               inputs=[int(fresnel_mode), wp.array(wo, dtype=wp.vec3d, device="cpu"),
                       wp.array(wi, dtype=wp.vec3d, device="cpu"), wp.array(ids, dtype=MaterialIds, device="cpu"),
                       wp.array(par[None, :], dtype=wp.float64, device="cpu"),
                       wp.array(row[None, :], dtype=wp.float64, device="cpu"), out])
-    f = out.numpy()[:, 0] * np.concatenate(ws)
-    return np.add.reduceat(f, np.concatenate([[0], np.cumsum(sizes)[:-1]]))
+    return out.numpy()
+
+
+#: Nodes of :func:`anisotropic_lobe_albedo`'s rule in the stretched configuration (polar x azimuth).
+ANISO_THETA_NODES, ANISO_PHI_NODES = 96, 192
+
+
+def _stretched_rule(alpha_x: float, alpha_y: float):
+    """Microfacet normals and weights over the upper hemisphere for an anisotropic lobe: a
+    Gauss-Legendre (polar) x uniform (azimuth, periodic) product rule on h' carried to h =
+    normalize(A h'), A = diag(alpha_x, alpha_y, 1), with the solid-angle Jacobian alpha_x alpha_y /
+    |A h'|^3. In h' the lobe is the isotropic alpha = 1 one, so the nodes follow the anisotropic
+    lobe at any aspect."""
+    x, w = gauss_legendre(ANISO_THETA_NODES)
+    th, wt = 0.25 * np.pi * (x + 1.0), 0.25 * np.pi * w
+    ph = (np.arange(ANISO_PHI_NODES) + 0.5) * (2.0 * np.pi / ANISO_PHI_NODES)
+    t, p = np.meshgrid(th, ph, indexing="ij")
+    h1 = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], -1).reshape(-1, 3)
+    w1 = (wt[:, None] * np.sin(t) * (2.0 * np.pi / ANISO_PHI_NODES)).reshape(-1)
+    ah = h1 * np.array([alpha_x, alpha_y, 1.0])
+    n = np.linalg.norm(ah, axis=1)
+    return ah / n[:, None], w1 * alpha_x * alpha_y / n**3
+
+
+def anisotropic_lobe_albedo(ndf_name: str, alpha_x: float, alpha_y: float, masking: str, wo: np.ndarray
+                            ) -> np.ndarray:
+    """E(wo) with F = 1 of the anisotropic lobe (alpha_x along the frame's x axis) for each
+    direction of ``wo`` (N, 3): the renderer's own float64 eval integrated over the normals h
+    whose mirror directions lie above the horizon, E = int f cos_i 4 (wo.h) dh, on
+    :func:`_stretched_rule`. The region's edges (wo.h = 0 and a grazing wi) are not nodes of the
+    rule, but the integrand vanishes continuously there; a rule twice as fine in each direction
+    moves E by at most 7e-4 (tests/test_anisotropy.py)."""
+    h, wh = _stretched_rule(alpha_x, alpha_y)
+    alpha = float(np.sqrt(alpha_x * alpha_y))
+    ids = ids_record("conductor", ndf.NDFS.index(ndf_name), names.default_sampler(ndf_name), masking, "one",
+                     anisotropic=True)
+    par = params_record(alpha, (0, 0, 0), (0, 0, 0), (0, 0, 0), 1.5, (alpha_x, alpha_y))
+    row = ndf.table_row(ndf_name, alpha)
+    wo = np.asarray(wo, np.float64)
+    out = np.zeros(len(wo))
+    for start in range(0, len(wo), 16):  # 16 directions per launch: ~150k pairs
+        chunk = wo[start:start + 16]
+        do = chunk @ h.T  # (n, M)
+        wi = 2.0 * do[..., None] * h[None] - chunk[:, None, :]
+        keep = (do > 0.0) & (wi[..., 2] > 0.0)
+        which = np.nonzero(keep)
+        f = _eval_lobe(FRESNEL_ONE, chunk[which[0]], wi[keep], ids, par, row, True)[:, 0]
+        out[start:start + len(chunk)] = np.bincount(which[0], f * wh[which[1]] * 4.0 * do[keep], len(chunk))
+    return out
 
 
 def average(mu: np.ndarray, e: np.ndarray) -> np.ndarray:

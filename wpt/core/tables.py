@@ -26,6 +26,9 @@ columns         used by     content
 ``TAB_MS_F0``   conductor   RGB Fresnel at normal incidence (Turquin's scale)
 ``TAB_MS_FMS``  conductor   RGB F_avg^2 E_avg / (1 - F_avg (1 - E_avg)) (Kulla-Conty's Fresnel term)
 ``TAB_MS_RATIO`` conductor  mean(F0) / mean(F_ms), Kulla-Conty's sampling weights
+``TAB_MS_PHI``  conductor   an anisotropic conductor's loss at the azimuths phi_k = k (pi/2) /
+                            (N_MS_SLICES - 1) of wo, k = 1 .. N_MS_SLICES - 1, N_MS values each on
+                            the nodes of TAB_MS_LOSS (which holds phi_0 = 0, along the tangent)
 ==============  ==========  ===============================================================
 
 Accuracy (checked by the test suite through the Warp functions): K(m) and the CDF cells come
@@ -66,7 +69,10 @@ TAB_MS_C = TAB_MS_KC + 1
 TAB_MS_F0 = TAB_MS_C + 1
 TAB_MS_FMS = TAB_MS_F0 + 3
 TAB_MS_RATIO = TAB_MS_FMS + 3
-TAB_WIDTH = TAB_MS_RATIO + 1
+#: the azimuths of wo an anisotropic conductor's loss table holds (wpt.core.bsdf.multiscatter)
+N_MS_SLICES = 17
+TAB_MS_PHI = TAB_MS_RATIO + 1
+TAB_WIDTH = TAB_MS_PHI + (N_MS_SLICES - 1) * N_MS
 
 def es_grid() -> np.ndarray:
     """The mu nodes of the plastic coat-albedo table: (j/(N_ES - 1))^2, dense near grazing, where

@@ -46,6 +46,8 @@ def make(lobe, multiscatter=("none",)) -> KindFunctions:
     max_order = 0 if walk is None else random_walk.MAX_ORDER
 
     compensated = turquin or kulla_conty
+    # an anisotropic lobe's loss depends on the azimuth too (wpt.core.bsdf.multiscatter)
+    look = ms.make_lookup(lobe.stretched is not None)
 
     @wp.func
     def cosine_share(lost_o: Any, ids: wp.array(dtype=MaterialIds), m: int, tab: wp.array2d(dtype=Any)):
@@ -68,7 +70,7 @@ def make(lobe, multiscatter=("none",)) -> KindFunctions:
                 f = wp.cw_mul(f, ms.turquin_scale(lost_o, tab, m, f))
         if wp.static(kulla_conty):
             if ids[m].multiscatter == MS_KULLA_CONTY:
-                f = f + ms.kc_eval(lost_o, wi, tab, m)
+                f = f + look.kc_eval(lost_o, wi, ids, tab, m)
                 pdf = (type(p)(1.0) - p) * pdf + p * cosine_hemisphere_pdf(wi)
         return f, pdf
 
@@ -83,7 +85,7 @@ def make(lobe, multiscatter=("none",)) -> KindFunctions:
         f, pdf = lobe.eval_pdf(ids[m].fresnel, wo, wi, lo, ids, par, m, tab)
         if wp.static(compensated or walk is not None):
             if uses_table(ids, par, m):
-                lost_o = ms.loss_at(tab, m, wo[2])
+                lost_o = look.loss(tab, ids, m, wo)
                 if wp.static(walk is not None):
                     if ids[m].multiscatter == MS_RANDOM_WALK:
                         # the single scattering is f, at hand: the walk adds the orders >= 2
@@ -100,7 +102,7 @@ def make(lobe, multiscatter=("none",)) -> KindFunctions:
         # a lost walk (wi = 0) gets pdf 0 here (both densities vanish below the horizon): a failed sample
         wi, weight, _order = wp.static(walk.sample)(wo, seed, max_order, ids, par, m, tab)
         _f, pdf_ss = lobe.eval_pdf(ids[m].fresnel, wo, wi, lo, ids, par, m, tab)
-        return wi, weight, ms.approximate_pdf(ms.loss_at(tab, m, wo[2]), wi, pdf_ss)
+        return wi, weight, ms.approximate_pdf(ms.loss_at(tab, m, wo[2], 0), wi, pdf_ss)
 
     @wp.func
     def sample_compensated(wo: Any, u0: Any, u1: Any, lo: Any, ids: wp.array(dtype=MaterialIds),
@@ -108,7 +110,7 @@ def make(lobe, multiscatter=("none",)) -> KindFunctions:
         """(wi, f cos_i, pdf) of Turquin (the lobe's sampler) or Kulla-Conty (cosine-weighted
         with the probability of its lobe, the lobe's sampler otherwise; u0 reused for the branch
         taken), the loss 1 - E(mu_o) found once; pdf 0 for a failed sample."""
-        lost_o = ms.loss_at(tab, m, wo[2])
+        lost_o = look.loss(tab, ids, m, wo)
         p = cosine_share(lost_o, ids, m, tab)
         wi = type(wo)(type(u0)(0.0), type(u0)(0.0), type(u0)(0.0))
         if u0 < p:

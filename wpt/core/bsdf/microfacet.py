@@ -26,6 +26,7 @@ from typing import Any, NamedTuple
 
 import warp as wp
 
+from wpt.core.bsdf import anisotropic as aniso
 from wpt.core.bsdf.material import (
     FRESNEL_CONDUCTOR,
     FRESNEL_ONE,
@@ -43,7 +44,6 @@ from wpt.core.bsdf.material import (
     MaterialIds,
     param3,
 )
-from wpt.core.bsdf import anisotropic as aniso
 from wpt.core.ndf._common import dcos_density, vndf_density
 from wpt.core.shading import (
     DELTA_ALPHA,

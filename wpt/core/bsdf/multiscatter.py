@@ -30,17 +30,33 @@ Phong and the Gaussian at the smallest roughness; tests/test_multiscatter.py). E
 renderer's own eval integrated in float64 (:func:`wpt.core.albedo.lobe_albedo`) and kept in
 wpt's disk cache like the plastic's coat table; E_avg is exact for the interpolant
 (:func:`average`), so Kulla-Conty's albedo is 1 to the interpolation error.
+
+**Anisotropic conductors** (:mod:`wpt.core.bsdf.anisotropic`): E depends on wo's azimuth too,
+so the row holds the loss of the anisotropic lobe itself at :data:`wpt.core.tables.N_MS_SLICES`
+azimuths of wo, uniform in u = sin^2(phi) from the tangent (u = 0) to the bitangent (u = 1) (the
+lobe is symmetric about both axes, so u covers every azimuth; E is nearly linear in u, in which
+the projected roughness alpha(phi)^2 = alpha_x^2 + (alpha_y^2 - alpha_x^2) u is linear), each
+slice on the same mu nodes, and the kernel interpolates linearly in u between the two slices
+around wo's (and, for Kulla-Conty's 1 - E(wi), wi's) azimuth. E is the renderer's anisotropic
+eval integrated in float64 (:func:`wpt.core.albedo.anisotropic_lobe_albedo`) and kept in the disk
+cache. E_avg = (1/pi) int E(w) cos dw is exact for the interpolant (:func:`slice_weights`, then
+:func:`average`), so Turquin's and Kulla-Conty's albedo is 1 with F = 1 again, to the table's
+interpolation error, and Kulla-Conty's lobe stays reciprocal. (Deviation: the issue that asked
+for anisotropy suggested the isotropic table at wo's projected alpha; measured, that overshoots
+by up to 3.4x at normal incidence for alpha = 1, a = 0.9, where the projected alpha is alpha_x
+while the lobe loses far less; see docs/energy.md.)
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import warp as wp
 
 from wpt import _warp
 from wpt.core import albedo, tables
+from wpt.core.bsdf.material import MaterialIds
 from wpt.core.ndf._common import table_pos
 from wpt.core.quadrature import gauss_legendre
 from wpt.core.shading import INV_PI
@@ -127,18 +143,73 @@ def share_ratio(f0: np.ndarray, f_ms: np.ndarray) -> float:
     return max(float(np.mean(f0)), 1e-6) / max(float(np.mean(f_ms)), 1e-6)  # guard: ms-kc-ratio
 
 
-def table_columns(material, row: np.ndarray) -> np.ndarray:
-    """A copy of ``row`` with the multiple-scattering columns of a rough conductor ``material``."""
-    _mu, e = lobe_albedo_table(material.ndf, float(material.alpha), material.masking)
-    e_avg = average(material.alpha, e)
+#: The azimuths of wo of an anisotropic conductor's loss slices, uniform in u = sin^2(phi) (see the
+#: module docstring).
+SLICE_U = np.linspace(0.0, 1.0, tables.N_MS_SLICES)
+SLICE_PHI = np.arcsin(np.sqrt(SLICE_U))
+
+
+def slice_weights() -> np.ndarray:
+    """The weights of the slices in the azimuthal mean (2/pi) int_0^{pi/2} E(phi) dphi of the
+    kernel's interpolant, linear in u = sin^2(phi) between the slices: (2/pi) int of each hat
+    function of u over phi, by 32-point Gauss-Legendre on each cell's phi interval (the hats are
+    smooth there), exact to rounding."""
+    x, w = gauss_legendre(32)
+    out = np.zeros(len(SLICE_U))
+    for k in range(len(SLICE_U) - 1):
+        a, b = SLICE_PHI[k], SLICE_PHI[k + 1]
+        phi = 0.5 * (b - a) * (x + 1.0) + a
+        f = (np.sin(phi) ** 2 - SLICE_U[k]) / (SLICE_U[k + 1] - SLICE_U[k])
+        out[k] += np.sum(0.5 * (b - a) * w * (1.0 - f))
+        out[k + 1] += np.sum(0.5 * (b - a) * w * f)
+    return out * (2.0 / np.pi)
+
+
+def anisotropic_albedo_table(ndf_name: str, alpha_x: float, alpha_y: float, masking: str) -> np.ndarray:
+    """E with F = 1 of an anisotropic lobe, (N_MS_SLICES, N_MS): at the azimuths SLICE_PHI (rows)
+    and the mu nodes of :func:`albedo_nodes` at the smaller of the two alphas (columns: the nodes
+    cluster where the sharper profile bends E), from wpt's disk cache or computed (a few
+    seconds)."""
+    alpha = min(float(alpha_x), float(alpha_y))
+
+    def build():
+        mu = np.maximum(albedo_nodes(alpha), MU_HORIZON)
+        s = np.sqrt(1.0 - mu * mu)
+        wo = np.stack([np.outer(np.cos(SLICE_PHI), s), np.outer(np.sin(SLICE_PHI), s),
+                       np.broadcast_to(mu, (len(SLICE_PHI), len(mu)))], -1).reshape(-1, 3)
+        e = albedo.anisotropic_lobe_albedo(ndf_name, alpha_x, alpha_y, masking, wo)
+        return {"e": np.clip(e, 0.0, 1.0).reshape(len(SLICE_PHI), len(mu))}  # guard: ms-albedo-clip
+
+    k = cache.key("multiscatter-aniso", _warp.source_digest(), wp.__version__, ndf_name, float(alpha_x),
+                  float(alpha_y), masking)
+    return cache.load_or_build("multiscatter-aniso", k, build, keys=("e",))["e"]
+
+
+def _fill_block(row: np.ndarray, material, e: np.ndarray, e_avg: float, node_alpha: float) -> None:
+    """The scalars of the block at TAB_MS_LOSS and its first loss table (E on the nodes of
+    :func:`albedo_nodes` at ``node_alpha``)."""
     f0, f_ms = fresnel_terms(material.fresnel, material.eta, material.k, e_avg)
-    row = row.copy()
     row[tables.TAB_MS_LOSS : tables.TAB_MS_LOSS + N_MS] = 1.0 - e  # the loss: no cancellation in float32
     row[tables.TAB_MS_KC] = kc_normalization(e_avg)
-    row[tables.TAB_MS_C] = node_scale(material.alpha)
+    row[tables.TAB_MS_C] = node_scale(node_alpha)
     row[tables.TAB_MS_F0 : tables.TAB_MS_F0 + 3] = f0
     row[tables.TAB_MS_FMS : tables.TAB_MS_FMS + 3] = f_ms
     row[tables.TAB_MS_RATIO] = share_ratio(f0, f_ms)
+
+
+def table_columns(material, row: np.ndarray) -> np.ndarray:
+    """A copy of ``row`` with the multiple-scattering columns of a rough conductor ``material``
+    (the azimuth slices too, where it is anisotropic)."""
+    row = row.copy()
+    if not material.anisotropic:
+        _mu, e = lobe_albedo_table(material.ndf, float(material.alpha), material.masking)
+        _fill_block(row, material, e, average(material.alpha, e), material.alpha)
+        return row
+    e = anisotropic_albedo_table(material.ndf, *material.alphas(), material.masking)
+    e_mean = slice_weights() @ e  # the azimuthal mean of the kernel's interpolant
+    node_alpha = min(material.alphas())
+    _fill_block(row, material, e[0], average(node_alpha, e_mean), node_alpha)
+    row[tables.TAB_MS_PHI : tables.TAB_MS_PHI + (len(e) - 1) * N_MS] = (1.0 - e[1:]).reshape(-1)
     return row
 
 
@@ -147,11 +218,12 @@ def table_columns(material, row: np.ndarray) -> np.ndarray:
 
 
 @wp.func
-def loss_at(tab: wp.array2d(dtype=Any), m: int, mu: Any):
+def loss_at(tab: wp.array2d(dtype=Any), m: int, mu: Any, o: int):
     """1 - E(mu) with F = 1, the energy the lobe loses, from the row's table (which holds the loss,
-    not E: near 1, E would leave float32 few digits of 1 - E). Linear in t = sqrt((1 + c) mu /
-    (mu + c)) between the nodes, which are uniform in t (:func:`albedo_nodes`), so the cell and
-    the weight follow from t alone. mu outside [0, 1] takes the end's value; NaN gives mu = 0's."""
+    not E: near 1, E would leave float32 few digits of 1 - E) at TAB_MS_LOSS + ``o`` (0, or an
+    azimuth slice's offset). Linear in t = sqrt((1 + c) mu / (mu + c)) between the nodes, which
+    are uniform in t (:func:`albedo_nodes`), so the cell and the weight follow from t alone. mu
+    outside [0, 1] takes the end's value; NaN gives mu = 0's."""
     zero = type(mu)(0.0)
     one = type(mu)(1.0)
     c = tab[m, tables.TAB_MS_C]
@@ -159,7 +231,7 @@ def loss_at(tab: wp.array2d(dtype=Any), m: int, mu: Any):
     pos = table_pos(wp.sqrt((one + c) * x / (x + c)) * type(mu)(N_MS - 1), type(mu)(N_MS - 1))  # NaN: 0
     i = wp.min(int(pos), N_MS - 2)  # guard: ms-albedo-last-cell (mu = 1: the last cell's end)
     f = pos - type(mu)(i)
-    return (one - f) * tab[m, tables.TAB_MS_LOSS + i] + f * tab[m, tables.TAB_MS_LOSS + i + 1]
+    return (one - f) * tab[m, o + tables.TAB_MS_LOSS + i] + f * tab[m, o + tables.TAB_MS_LOSS + i + 1]
 
 
 @wp.func
@@ -176,13 +248,6 @@ def turquin_scale(lost_o: Any, tab: wp.array2d(dtype=Any), m: int, like: Any):
 
 
 @wp.func
-def kc_eval(lost_o: Any, wi: Any, tab: wp.array2d(dtype=Any), m: int):
-    """Kulla-Conty's f_ms |cos_i| (RGB), from lost_o = 1 - E(mu_o)."""
-    scale = lost_o * loss_at(tab, m, wi[2]) * tab[m, tables.TAB_MS_KC] * wi[2]
-    return _row3(tab, m, tables.TAB_MS_FMS, wi) * scale
-
-
-@wp.func
 def kc_probability(lost_o: Any, tab: wp.array2d(dtype=Any), m: int):
     """The probability of sampling Kulla-Conty's lobe (cosine-weighted) at wo, from lost_o =
     1 - E(mu_o): its share of the albedo, (1 - E) mean(F_ms) against E mean(F0) for the
@@ -193,6 +258,54 @@ def kc_probability(lost_o: Any, tab: wp.array2d(dtype=Any), m: int):
     # r > 0 (share_ratio), so the denominator is at least min(1, r)
     p = lost_o / (lost_o + (one - lost_o) * tab[m, tables.TAB_MS_RATIO])
     return wp.min(p, type(lost_o)(0.9))
+
+
+@wp.func
+def slice_offset(k: int):
+    """The column offset (past TAB_MS_LOSS) of azimuth slice k's loss table."""
+    if k == 0:
+        return 0
+    return tables.TAB_MS_PHI - tables.TAB_MS_LOSS + (k - 1) * N_MS
+
+
+class Lookup(NamedTuple):
+    """The kernel's reads of the loss (:func:`make_lookup`): ``loss(tab, ids, m, w)`` = 1 - E(w)
+    and ``kc_eval(lost_o, wi, ids, tab, m)``, Kulla-Conty's f_ms |cos_i| (RGB)."""
+
+    loss: Any
+    kc_eval: Any
+
+
+def make_lookup(anisotropic: bool) -> Lookup:
+    """The loss reads; built ``anisotropic``, an anisotropic material's loss is interpolated
+    between its azimuth slices (see the module docstring); built without, they read the one
+    table, and no slice code is compiled."""
+
+    @wp.func
+    def loss(tab: wp.array2d(dtype=Any), ids: wp.array(dtype=MaterialIds), m: int, w: Any):
+        lost = loss_at(tab, m, w[2], 0)
+        if wp.static(anisotropic):
+            if ids[m].anisotropic != 0:
+                # u = sin^2(phi) in slice units (the slices are uniform in u; the pole takes u = 0)
+                top = type(w[0])(tables.N_MS_SLICES - 1)
+                r2 = w[0] * w[0] + w[1] * w[1]
+                u = type(r2)(0.0)
+                if r2 > type(r2)(0.0):  # guard: ms-slice-pole
+                    u = w[1] * w[1] / r2
+                x = table_pos(u * top, top)
+                k = wp.min(int(x), tables.N_MS_SLICES - 2)  # guard: ms-slice-last
+                f = x - type(x)(k)
+                lost = (type(f)(1.0) - f) * loss_at(tab, m, w[2], slice_offset(k)) + f * loss_at(
+                    tab, m, w[2], slice_offset(k + 1))
+        return lost
+
+    @wp.func
+    def kc_eval(lost_o: Any, wi: Any, ids: wp.array(dtype=MaterialIds), tab: wp.array2d(dtype=Any), m: int):
+        """Kulla-Conty's f_ms |cos_i| (RGB), from lost_o = 1 - E(wo)."""
+        scale = lost_o * loss(tab, ids, m, wi) * tab[m, tables.TAB_MS_KC] * wi[2]
+        return _row3(tab, m, tables.TAB_MS_FMS, wi) * scale
+
+    return Lookup(loss, kc_eval)
 
 
 @wp.func

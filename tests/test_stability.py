@@ -35,7 +35,7 @@ from wpt.core.ndf.beckmann import XLIM
 from wpt.core.shading import LAMBDA_MAX, ONE_MINUS_EPS
 
 ROOT = Path(__file__).resolve().parents[1]
-CORE = [ROOT / "wpt" / "core" / "shading.py", ROOT / "wpt" / "core" / "albedo.py",
+CORE = [ROOT / "wpt" / "core" / "shading.py", ROOT / "wpt" / "core" / "albedo.py", ROOT / "wpt" / "render" / "kernel.py",
         *sorted((ROOT / "wpt" / "core" / "bsdf").glob("*.py")), *sorted((ROOT / "wpt" / "core" / "ndf").glob("*.py"))]
 GUARD_RE = re.compile(r"#\s*guard:\s*([A-Za-z0-9_.-]+)")
 
@@ -632,6 +632,29 @@ GUARD_CASES: dict[str, list[Case]] = {
                       for name, wi, k in (("phong", unit(0, 0.6, 0.8), 16), ("ggx", (0.0, 0.6, -0.8), 16),
                                           ("ggx", unit(0, 0.6, 0.8), 0))],
              lambda rs: all(np.all(r == 0) for r in rs))],
+    # --- wpt/core/bsdf/anisotropic.py, the anisotropic tables and the tangent frame
+    "aniso-d-pole": [Case("D at wm = +z (no azimuth) for alpha (0.5, 0.05): 1 / (pi alpha_x alpha_y), no 0/0",
+                          lambda: [float(wpt.ndf.get(n).d(np.array([Z]), (0.5, 0.05))[0])
+                                   for n in wpt.names.anisotropic_ndfs()],
+                          lambda v: bool(np.allclose(v, 1.0 / (math.pi * 0.025), rtol=1e-6)))],
+    "aniso-lambda-pole": [Case("Lambda at w = +z for alpha (0.5, 0.05): 0, no 0/0",
+                               lambda: [float(wpt.ndf.get(n).smith_lambda(np.array([Z]), (0.5, 0.05))[0])
+                                        for n in wpt.names.anisotropic_ndfs()], (0.0, 0.0, 0.0))],
+    "ms-slice-pole": [Case("Kulla-Conty with anisotropy at wo = +z (no azimuth): slice 0, finite and > 0",
+                           lambda: _aniso_ms_eval(Z), lambda v: bool(np.all(np.isfinite(v)) and np.all(v > 0)))],
+    "ms-slice-last": [Case("wo along the bitangent (u = 1, the last slice's end): the limit from inside",
+                           lambda: (_aniso_ms_eval(sph(1.0, math.pi / 2)), _aniso_ms_eval(sph(1.0, math.pi / 2 - 1e-5))),
+                           lambda v: bool(np.all(np.isfinite(v[0])) and np.allclose(v[0], v[1], rtol=1e-4)))],
+    "ms-aniso-albedo-clip": [Case("alpha (2e-3, 1e-3), where E ~ 1 - 1e-6 and quadrature rounding could pass 1: "
+                                  "E in [0, 1]",
+                                  lambda: wpt.core.bsdf.multiscatter.anisotropic_albedo_table(
+                                      "beckmann", 2e-3, 1e-3, "height-correlated"),
+                                  lambda e: bool(np.all(np.isfinite(e)) and np.all((e >= 0) & (e <= 1))))],
+    "tangent-degenerate": [Case("a sphere whose tangents are all zero (a pole everywhere): the normal's own frame, "
+                                "no sample dropped",
+                                lambda: _render_zero_tangents(),
+                                lambda r: r.bad_samples == 0 and bool(np.all(np.isfinite(r.image)))
+                                and float(r.image.mean()) > 0)],
     "coat-albedo-mu0": [Case("E_s at the first node uses mu = 1e-4 (eval is 0 at mu = 0): E_s[0] > 0",
                              lambda: wpt.core.bsdf.plastic.coat_albedo("ggx", 0.1, "height-correlated", "vndf", 1.5)[0],
                              lambda v: 0.0 < v <= 1.0)],
@@ -639,6 +662,22 @@ GUARD_CASES: dict[str, list[Case]] = {
                               lambda: wpt.core.bsdf.plastic._coat_albedo("ggx", 0.25, "height-correlated", "vndf", 1e6),
                               lambda e: bool(np.all(np.isfinite(e)) and np.all((e >= 0) & (e <= 1))))],
 }
+
+
+def _aniso_ms_eval(wo):
+    """Kulla-Conty's eval of an anisotropic GGX conductor at wo and a fixed wi (float32)."""
+    b = wpt.bsdf.make("conductor", alpha=0.3, anisotropy=0.9, multiscatter="kulla-conty")
+    return b.eval(np.array([wo]), np.array([unit(0.3, -0.2, 0.9)]))[0]
+
+
+def _render_zero_tangents():
+    """The one-rung anisotropic ladder with its sphere's tangents zeroed, 16 x 16 pixels, 2 spp."""
+    from wpt import scene as S
+    from wpt.render.renderer import render
+
+    sc = S.with_resolution(S.default_ladder("ggx", (0.5,), anisotropy=(0.9,), spp=2), 16, 16)
+    sphere = dataclasses.replace(sc.objects[0], tangents=np.zeros_like(sc.objects[0].tangents))
+    return render(dataclasses.replace(sc, objects=(sphere, *sc.objects[1:])), threads=1)
 
 
 def source_guards() -> dict[str, list[str]]:

@@ -373,29 +373,9 @@ def run_ndf(op, name, alpha, a=None, b=None, u=None, sampler="dcos", precision="
     """:func:`wpt.core.runner.run_ndf` with an explicit table row (``row`` None: the NDF's own float64
     row), so that float32 and float64 can be fed the *same* float32-rounded table. The same
     kernel (``wpt.core.runner.ndf_kernel``), launched the same way."""
-    # lazy: Warp-backed; importing this module (its summaries and reports) stays numpy-only
-    import warp as wp
+    from wpt.core import runner as api  # lazy: Warp-backed; importing this module stays numpy-only
 
-    from wpt import _warp
-    from wpt.core import runner as api
-    from wpt.core.ndf import NDFS, table_row
-
-    if row is None:
-        row = table_row(name, float(alpha))
-    _warp.init()
-    f, v3, v2, npf = api._TYPES[precision]
-    n = api._count(a, b, u)
-    with api._lock:
-        out_v = wp.zeros(n, dtype=v3, device="cpu")
-        out_s = wp.zeros(n, dtype=f, device="cpu")
-        wp.launch(
-            api.ndf_kernel, dim=n,
-            inputs=[api.NDF_OPS[op], NDFS.index(name), SAMPLERS.index(sampler), f(alpha), api._vecs(a, n, npf, v3),
-                    api._vecs(b, n, npf, v3), api._vecs(u, n, npf, v2, 2),
-                    wp.array(np.asarray(row, np.float64)[None, :], dtype=f, device="cpu"), out_v, out_s],
-            device="cpu",
-        )
-    return out_v.numpy() if op == "sample" else out_s.numpy()
+    return api.run_ndf(op, name, alpha, a, b, u, sampler, precision, row=row)
 
 
 def _ndf_row32(name, alpha):

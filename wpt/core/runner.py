@@ -219,13 +219,14 @@ def _count(*xs):
     raise ValueError("no input arrays")
 
 
-def run_ndf(op, ndf, alpha, a, b, u, sampler, precision, alpha_y=None):
+def run_ndf(op, ndf, alpha, a, b, u, sampler, precision, alpha_y=None, row=None):
     """Run one NDF function on arrays; returns (N,) or (N, 3) numpy arrays. With ``alpha_y`` the
-    anisotropic (stretched) function, ``alpha`` being alpha_x."""
+    anisotropic (stretched) function, ``alpha`` being alpha_x; ``row`` replaces the NDF's own
+    float64 table row (the stability sweep feeds both precisions one float32-rounded row)."""
     _warp.init()
     f, v3, v2, npf = _TYPES[precision]
     n = _count(a, b, u)
-    row = table_row(ndf, alpha)[None, :]
+    row = np.asarray(table_row(ndf, alpha) if row is None else row, np.float64)[None, :]
     with _lock:
         out_v = wp.zeros(n, dtype=v3, device="cpu")
         out_s = wp.zeros(n, dtype=f, device="cpu")

@@ -178,7 +178,7 @@ def anisotropic_albedo_table(ndf_name: str, alpha_x: float, alpha_y: float, mask
         wo = np.stack([np.outer(np.cos(SLICE_PHI), s), np.outer(np.sin(SLICE_PHI), s),
                        np.broadcast_to(mu, (len(SLICE_PHI), len(mu)))], -1).reshape(-1, 3)
         e = albedo.anisotropic_lobe_albedo(ndf_name, alpha_x, alpha_y, masking, wo)
-        return {"e": np.clip(e, 0.0, 1.0).reshape(len(SLICE_PHI), len(mu))}  # guard: ms-albedo-clip
+        return {"e": np.clip(e, 0.0, 1.0).reshape(len(SLICE_PHI), len(mu))}  # guard: ms-aniso-albedo-clip
 
     k = cache.key("multiscatter-aniso", _warp.source_digest(), wp.__version__, ndf_name, float(alpha_x),
                   float(alpha_y), masking)

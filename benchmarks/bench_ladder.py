@@ -20,6 +20,14 @@ per NDF, --pairs rounds of one render with each mode and one without (``none``, 
 turn), and prints the median per-round ratio of CPU time per sample (mode / none); with ``random-walk`` also the
 walk's mean number of bounces and time per walk per alpha.
 
+With ``--anisotropy A`` it measures only the cost of anisotropy: per NDF, --pairs rounds of one
+render of the ladder at anisotropy A and one isotropic (first or last in turn), the median
+per-round ratio of samples per CPU second (anisotropic / isotropic); and, with Mitsuba 3, --pairs
+alternated renders of the same anisotropic ladder in both (Mitsuba's ``alpha_u``/``alpha_v`` on
+meshes whose uvs make dp/du the azimuthal direction, wpt with --masking separable), the median
+ratio of samples/s and the per-rung mean radiance of the two (a check that both render the same
+anisotropic lobe).
+
 Machines are noisy: every ratio is measured within this one run.
 """
 
@@ -41,11 +49,63 @@ HERE = Path(__file__).resolve().parent
 ROUGHNESS = tuple(np.round(np.linspace(0.1, 0.9, 9), 3))
 
 
-def ladder(ndf, spp, res, masking, multiscatter="none"):
+def ladder(ndf, spp, res, masking, multiscatter="none", anisotropy=None):
     from wpt import scene as S
 
-    return S.with_resolution(S.default_ladder(ndf, ROUGHNESS, spp=spp, masking=masking, multiscatter=multiscatter),
-                             *res)
+    return S.with_resolution(S.default_ladder(ndf, ROUGHNESS, spp=spp, masking=masking, multiscatter=multiscatter,
+                                              anisotropy=anisotropy), *res)
+
+
+def anisotropy_cost(ndfs, a, spp, res, pairs, have_mi):
+    """Print, per NDF, the median over ``pairs`` rounds of samples per CPU second of the ladder at
+    anisotropy ``a`` over the isotropic one (in turn first and last in a round); with Mitsuba,
+    the median of ``pairs`` alternated wpt / Mitsuba llvm_ad_rgb renders of the anisotropic ladder
+    and their per-rung means."""
+    from wpt.render.renderer import Renderer
+
+    masking = "separable" if have_mi else "height-correlated"
+    print(f"anisotropy {a}: {res[0]}x{res[1]}, {spp} spp, 9 rungs r = 0.1..0.9, {masking} masking, 2 threads, "
+          f"{pairs} rounds; ratio = samples per CPU second, anisotropic / isotropic in the same round")
+    for ndf in ndfs:
+        scenes = {"iso": ladder(ndf, spp, res, masking), "aniso": ladder(ndf, spp, res, masking, anisotropy=(a,))}
+        for key in scenes:  # compile outside the timing
+            Renderer(ladder(ndf, 1, (16, 8), masking, anisotropy=(a,) if key == "aniso" else None))
+        ratios, speed = [], {k: [] for k in scenes}
+        for k in range(pairs):
+            order = ("iso", "aniso") if k % 2 == 0 else ("aniso", "iso")
+            secs = {key: wpt_runs(scenes[key], 1, 2)["cpu_seconds"] for key in order}
+            ratios.append(secs["iso"] / secs["aniso"])
+            for key in scenes:
+                speed[key].append(res[0] * res[1] * spp / secs[key])
+        print(f"{ndf}: {np.median(speed['aniso']) / 1e6:.3f} M samples per CPU second anisotropic, "
+              f"{np.median(speed['iso']) / 1e6:.3f} isotropic: {np.median(ratios):.3f}x (rounds: "
+              + ", ".join(f"{x:.3f}" for x in ratios) + ")")
+        if have_mi:
+            _anisotropy_vs_mitsuba(ndf, a, scenes["aniso"], spp, res, pairs)
+
+
+def _anisotropy_vs_mitsuba(ndf, a, scene, spp, res, pairs):
+    """Alternated wpt / Mitsuba llvm_ad_rgb renders of the anisotropic ladder: the median samples/s
+    ratio and the rungs' mean radiance in both (wpt's last render, Mitsuba's last)."""
+    from wpt.analysis.compare import LadderLayout, ladder_regions  # the spheres' masks, from the camera
+
+    out = []
+    with tempfile.TemporaryDirectory() as tmp:
+        from wpt.io.images import read_exr
+
+        for _ in range(pairs):
+            w = wpt_runs(scene, 1, 2)
+            m = run_mitsuba(ndf, spp, res, 1, Path(tmp) / "a.exr", "llvm_ad_rgb", anisotropy=a)
+            out.append(w["samples_per_s"] / m["samples_per_s"])
+        mi_img = read_exr(Path(tmp) / "a.exr")[0]
+    print(f"{ndf}: wpt / Mitsuba llvm_ad_rgb samples/s on the anisotropic ladder: {np.median(out):.2f}x (pairs: "
+          + ", ".join(f"{x:.2f}" for x in out) + ")")
+    layout = LadderLayout(roughness=scene.ladder.roughness, rows=scene.ladder.rows)
+    masks = [r.mask for r in ladder_regions(scene.camera, layout) if r.kind == "rung"]
+    lum = np.array([0.2126, 0.7152, 0.0722])
+    wm = [float((w["image"] @ lum)[mk].mean()) for mk in masks]
+    mm = [float((mi_img @ lum)[mk].mean()) for mk in masks]
+    print(f"{ndf}: per-rung mean luminance wpt / Mitsuba: " + ", ".join(f"{x / y:.3f}" for x, y in zip(wm, mm)))
 
 
 def multiscatter_cost(ndfs, modes, spp, res, pairs):
@@ -147,9 +207,11 @@ def raycast_ceiling(n=1 << 19):
     return len(o) / float(np.median(ts))
 
 
-def run_mitsuba(ndf, spp, res, runs, out, variant):
+def run_mitsuba(ndf, spp, res, runs, out, variant, anisotropy=None):
     cmd = [sys.executable, str(HERE / "mitsuba_ladder.py"), str(out), "--ndf", ndf, "--spp", str(spp),
            "--runs", str(runs), "--resolution", f"{res[0]}x{res[1]}", "--variant", variant]
+    if anisotropy is not None:
+        cmd += ["--anisotropy", str(anisotropy)]
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
         raise RuntimeError(p.stderr.strip().splitlines()[-1] if p.stderr.strip() else "mitsuba failed")
@@ -172,6 +234,8 @@ def main():
                     help="Alternated wpt / Mitsuba llvm_ad_rgb renders whose per-pair ratio gives the samples/s ratio.")
     ap.add_argument("--multiscatter", default=None, metavar="MODE[,MODE...]",
                     help="Measure only the cost of these multiple-scattering modes against none (alternated rounds).")
+    ap.add_argument("--anisotropy", type=float, default=None, metavar="A",
+                    help="Measure only the cost of anisotropy A against the isotropic ladder, and against Mitsuba.")
     args = ap.parse_args()
     res = tuple(int(x) for x in args.resolution.lower().split("x"))
     ndfs = args.ndf.split(",")
@@ -194,6 +258,9 @@ def main():
         have_mi = not args.no_mitsuba
     except ImportError:
         have_mi = False
+    if args.anisotropy is not None:
+        anisotropy_cost(ndfs, args.anisotropy, args.spp, res, args.pairs, have_mi)
+        return
 
     print(f"machine: {os.cpu_count()} cores; image {res[0]}x{res[1]}, {args.spp} spp, 9 rungs r = 0.1..0.9, "
           f"max depth 8; medians of {args.runs} runs")

@@ -8,7 +8,13 @@ albedo 0.5, a constant environment of 0.2, a one-sided 6 x 6 area light of radia
 (0, 10, 4) facing down, a perspective camera with a horizontal fov of 72 degrees, a box filter,
 ``path`` with max_depth 8 and rr_depth 5.
 
-    python benchmarks/mitsuba_ladder.py OUT.exr --ndf ggx --spp 64 [--variant llvm_ad_rgb] [--runs 3]
+    python benchmarks/mitsuba_ladder.py OUT.exr --ndf ggx --spp 64 [--variant llvm_ad_rgb] [--runs 3] [--anisotropy A]
+
+With ``--anisotropy A`` the spheres get wpt's anisotropic roughness as ``alpha_u`` (along dp/du)
+and ``alpha_v``, and texture coordinates u = azimuth about +y / 2 pi (seam at the back, away from
+the camera), v = polar angle / pi, so that Mitsuba's dp/du is wpt's tangent, the direction of
+growing azimuth (the few triangles that straddle the seam or touch a pole get a wrong frame there,
+out of the camera's view).
 
 Prints one JSON line: variant, spp, seconds of each run (after a warm-up render), samples/s.
 """
@@ -26,8 +32,8 @@ import time
 import numpy as np
 
 
-def write_ply(path, v, f, n):
-    """Binary little-endian PLY with float xyz, nx ny nz and int triangle indices."""
+def write_ply(path, v, f, n, uv=None):
+    """Binary little-endian PLY with float xyz, nx ny nz (and u v) and int triangle indices."""
     v = np.asarray(v, np.float32)
     n = np.asarray(n, np.float32)
     f = np.asarray(f, np.int32)
@@ -35,11 +41,13 @@ def write_ply(path, v, f, n):
         "ply\nformat binary_little_endian 1.0\n"
         f"element vertex {len(v)}\nproperty float x\nproperty float y\nproperty float z\n"
         "property float nx\nproperty float ny\nproperty float nz\n"
-        f"element face {len(f)}\nproperty list uchar int vertex_indices\nend_header\n"
+        + ("property float u\nproperty float v\n" if uv is not None else "")
+        + f"element face {len(f)}\nproperty list uchar int vertex_indices\nend_header\n"
     )
+    cols = [v, n] if uv is None else [v, n, np.asarray(uv, np.float32)]
     with open(path, "wb") as fh:
         fh.write(head.encode())
-        fh.write(np.concatenate([v, n], 1).tobytes())
+        fh.write(np.concatenate(cols, 1).tobytes())
         rec = np.zeros(len(f), dtype=[("n", "u1"), ("i", "<i4", 3)])
         rec["n"] = 3
         rec["i"] = f
@@ -62,10 +70,19 @@ def pick_llvm():
         os.environ["DRJIT_LIBLLVM_PATH"] = max(cands)[1]
 
 
-def build_scene(mi, ndf, spp, width, height, tmp):
+def azimuth_uv(v, center):
+    """u = (atan2(x, z) + pi) / 2 pi about +y through ``center`` (dp/du along y x (p - c)), v =
+    acos(y) / pi, of a sphere's vertices."""
+    d = np.asarray(v, np.float64) - np.asarray(center, np.float64)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return np.stack([(np.arctan2(d[:, 0], d[:, 2]) + np.pi) / (2 * np.pi), np.arccos(np.clip(d[:, 1], -1, 1)) / np.pi], 1)
+
+
+def build_scene(mi, ndf, spp, width, height, tmp, anisotropy=None):
     from wpt import scene as S
 
-    sc = S.with_resolution(S.default_ladder(ndf, tuple(np.round(np.linspace(0.1, 0.9, 9), 3)), spp=spp), width, height)
+    sc = S.with_resolution(S.default_ladder(ndf, tuple(np.round(np.linspace(0.1, 0.9, 9), 3)), spp=spp,
+                                            anisotropy=None if anisotropy is None else (anisotropy,)), width, height)
     T = mi.ScalarTransform4f
     cam = sc.camera
     scene = {
@@ -88,16 +105,22 @@ def build_scene(mi, ndf, spp, width, height, tmp):
         write_ply(p, v, f, np.tile(nrm / np.linalg.norm(nrm), (len(v), 1)))
         scene[f"light{j}"] = {"type": "ply", "filename": p, "face_normals": True,
                               "emitter": {"type": "area", "radiance": {"type": "rgb", "value": list(light.radiance)}}}
+    centers = S.sphere_centers(9)
     for i, obj in enumerate(sc.objects):
         p = os.path.join(tmp, f"obj{i}.ply")
-        write_ply(p, obj.vertices, obj.faces, obj.normals)
         m = sc.materials[obj.material]
+        uv = azimuth_uv(obj.vertices, centers[i]) if m.anisotropic else None
+        write_ply(p, obj.vertices, obj.faces, obj.normals, uv)
         if m.kind == "diffuse":
             bsdf = {"type": "diffuse", "reflectance": {"type": "rgb", "value": list(m.base)}}
         else:
-            bsdf = {"type": "roughconductor", "distribution": m.ndf, "alpha": max(m.alpha, 1e-4),
-                    "sample_visible": True, "eta": {"type": "rgb", "value": list(m.eta)},
-                    "k": {"type": "rgb", "value": list(m.k)}}
+            bsdf = {"type": "roughconductor", "distribution": m.ndf, "sample_visible": True,
+                    "eta": {"type": "rgb", "value": list(m.eta)}, "k": {"type": "rgb", "value": list(m.k)}}
+            if m.anisotropic:
+                ax, ay = m.alphas()
+                bsdf.update(alpha_u=max(ax, 1e-4), alpha_v=max(ay, 1e-4))
+            else:
+                bsdf["alpha"] = max(m.alpha, 1e-4)
         scene[f"obj{i}"] = {"type": "ply", "filename": p, "face_normals": False, "bsdf": bsdf}
     return mi.load_dict(scene)
 
@@ -111,6 +134,7 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--variant", default="llvm_ad_rgb")
     ap.add_argument("--resolution", default="1152x256")
+    ap.add_argument("--anisotropy", type=float, default=None)
     args = ap.parse_args()
     pick_llvm()
     import mitsuba as mi
@@ -123,7 +147,7 @@ def main():
         mi.set_variant("scalar_rgb")
     w, h = (int(x) for x in args.resolution.lower().split("x"))
     with tempfile.TemporaryDirectory() as tmp:
-        scene = build_scene(mi, args.ndf, args.spp, w, h, tmp)
+        scene = build_scene(mi, args.ndf, args.spp, w, h, tmp, args.anisotropy)
         mi.render(scene, spp=1, seed=10_000)  # warm-up: JIT compile / kernel cache
         secs = []
         img = None

@@ -168,7 +168,9 @@ H_CASES = [(name, "vndf", th, ph) for name in NDFS for th, ph in ANGLES] + [(nam
 WI_CASES = ([(kind, name, s, th, ph) for kind in ("conductor",) for name in NDFS for s in ("vndf", "dcos")
              for th, ph in ANGLES]
             + [("conductor", "ggx", s, 60.0, 45.0) for s in ("cosine", "uniform")]
-            + [("plastic", name, "vndf", th, ph) for name in NDFS for th, ph in ((60.0, 45.0), (85.0, 90.0))])
+            + [("plastic", name, "vndf", th, ph) for name in NDFS for th, ph in ((60.0, 45.0), (85.0, 90.0))]
+            + [("kulla-conty", name, s, th, ph) for name in ("ggx", "beckmann") for s in ("vndf", "dcos")
+               for th, ph in ((60.0, 20.0), (85.0, 80.0))])
 N_TESTS = len(H_CASES) + len(WI_CASES)  # Šidák over this file's chi-square family
 
 
@@ -195,8 +197,12 @@ def test_normal_sampler_chi2(name, sampler, theta_o, phi_o):
 @pytest.mark.parametrize("kind, name, sampler, theta_o, phi_o", WI_CASES)
 def test_direction_sampler_chi2(kind, name, sampler, theta_o, phi_o):
     # 2e5 float32 directions wi against the BSDF's pdf (failed, below-horizon samples checked
-    # against 1 - ∫pdf), bins 41 × 81 about the mirror direction warped by min(2 α_x, 1).
-    b = wpt.bsdf.make(kind, ndf=name, alpha=ALPHA_CHI2, anisotropy=A_CHI2, sampler=sampler)
+    # against 1 - ∫pdf), bins 41 × 81 about the mirror direction warped by min(2 α_x, 1). "kulla-conty"
+    # is the conductor with Kulla-Conty's lobe (its mixture with the cosine-weighted branch, whose
+    # probability reads the azimuth-sliced table).
+    ms = "kulla-conty" if kind == "kulla-conty" else "none"
+    b = wpt.bsdf.make("conductor" if ms != "none" else kind, ndf=name, alpha=ALPHA_CHI2, anisotropy=A_CHI2,
+                      sampler=sampler, multiscatter=ms)
     wo = sph(theta_o, phi_o)
 
     def sample(k, rng):
@@ -235,19 +241,25 @@ def test_reciprocity(name, masking):
     assert not bad, f"{name}/{masking}: " + "; ".join(bad)
 
 
-@pytest.mark.parametrize("kind", ("conductor", "plastic"))
+@pytest.mark.parametrize("kind", ("conductor", "plastic", "turquin", "kulla-conty"))
 @pytest.mark.parametrize("name", NDFS)
 def test_sample_weight_is_eval_over_pdf_and_finite_at_the_extremes(kind, name):
     # For every sampler, α ∈ {1e-3, 0.25, 1} with a = 0.9 and the extreme pairs (1e-4, 3.16) and
     # (3.16, 1e-4), ωo from normal incidence to 89.9° at 8 azimuths: weight = eval/pdf (float32,
     # rtol 1e-4), failed samples exactly zero, everything finite and >= 0, unit wi above the horizon.
+    # "turquin" and "kulla-conty" are conductors in those modes (the extreme pairs skipped there:
+    # each builds a table of a few seconds).
     rng = np.random.default_rng(seed_of("weight", kind, name))
     wo = np.concatenate([tile(sph(t, p), 60) for t in (0.0, 30.0, 60.0, 85.0, 89.9) for p in range(0, 360, 45)])
     problems = []
+    ms = kind if kind in ("turquin", "kulla-conty") else "none"
+    specs = [{"alpha": 1e-3, "anisotropy": 0.9}, {"alpha": 0.25, "anisotropy": 0.9}, {"alpha": 1.0, "anisotropy": 0.9}]
+    if ms == "none":
+        specs += [{"alpha": (1e-4, 3.16)}, {"alpha": (3.16, 1e-4)}]
     for sampler in names.samplers_for(name):
-        for spec in ({"alpha": 1e-3, "anisotropy": 0.9}, {"alpha": 0.25, "anisotropy": 0.9},
-                     {"alpha": 1.0, "anisotropy": 0.9}, {"alpha": (1e-4, 3.16)}, {"alpha": (3.16, 1e-4)}):
-            b = wpt.bsdf.make(kind, ndf=name, sampler=sampler, **spec)
+        for spec in specs:
+            b = wpt.bsdf.make("conductor" if ms != "none" else kind, ndf=name, sampler=sampler, multiscatter=ms,
+                              **spec)
             wi, weight, pdf = b.sample(wo, rng.random((len(wo), 2), dtype=np.float32))
             tag = f"{sampler} {spec}"
             finite = np.all(np.isfinite(weight)) and np.all(np.isfinite(pdf))
@@ -324,8 +336,9 @@ def _albedo(b, wo):
 @pytest.mark.parametrize("name", ("ggx", "beckmann"))
 def test_compensated_anisotropic_albedo_is_one(name, mode):
     # With F = 1 the albedo of Turquin's and Kulla-Conty's lobe is 1, now that the table is the
-    # anisotropic lobe's own loss at 9 azimuths of ωo (interpolated in between: φo = 30° and 60°
-    # are off the slices): within 2e-3 for α ∈ {0.25, 1}, a = 0.9 (α_x/α_y = 10), θo up to 85°.
+    # anisotropic lobe's own loss at 17 azimuths of ωo (uniform in sin²φ; interpolated in between:
+    # φo = 20°, 50° and 80° lie between slices): within 2e-3 for α ∈ {0.25, 1}, a = 0.9
+    # (α_x/α_y = 10), θo up to 85°.
     # The rule here integrates the single-scattering lobe to ~1e-4; the rest is the table's
     # interpolation in μ and φ (docs/energy.md).
     bad = []
@@ -333,7 +346,7 @@ def test_compensated_anisotropic_albedo_is_one(name, mode):
         b = wpt.bsdf.make("conductor", ndf=name, alpha=alpha, anisotropy=0.9, fresnel="one", multiscatter=mode,
                           precision="float64")
         for th in (0.0, 45.0, 75.0, 85.0):
-            for ph in ((0.0,) if th == 0 else (0.0, 30.0, 60.0, 90.0)):
+            for ph in ((0.0,) if th == 0 else (0.0, 20.0, 50.0, 80.0)):
                 e = _albedo(b, sph(th, ph))
                 if abs(e - 1) > 2e-3:
                     bad.append(f"alpha={alpha} theta_o={th} phi_o={ph}: {e:.5f}")

@@ -26,9 +26,11 @@ columns         used by     content
 ``TAB_MS_F0``   conductor   RGB Fresnel at normal incidence (Turquin's scale)
 ``TAB_MS_FMS``  conductor   RGB F_avg^2 E_avg / (1 - F_avg (1 - E_avg)) (Kulla-Conty's Fresnel term)
 ``TAB_MS_RATIO`` conductor  mean(F0) / mean(F_ms), Kulla-Conty's sampling weights
-``TAB_MS_PHI``  conductor   an anisotropic conductor's loss at the azimuths phi_k = k (pi/2) /
-                            (N_MS_SLICES - 1) of wo, k = 1 .. N_MS_SLICES - 1, N_MS values each on
-                            the nodes of TAB_MS_LOSS (which holds phi_0 = 0, along the tangent)
+``TAB_MS_PHI``  conductor   an anisotropic conductor's loss at slices k = 1 .. N_MS_SLICES - 1 of
+                            wo's azimuth, N_MS values each on the nodes of TAB_MS_LOSS (which holds
+                            slice 0); slice k where wo's projected alpha is A0 + k / ASCALE
+``TAB_MS_AX2``, ``TAB_MS_AY2``  alpha_x^2 and alpha_y^2 (anisotropic conductor)
+``TAB_MS_A0``, ``TAB_MS_ASCALE``  min(alpha_x, alpha_y) and (N_MS_SLICES - 1) / |alpha_x - alpha_y|
 ==============  ==========  ===============================================================
 
 Accuracy (checked by the test suite through the Warp functions): K(m) and the CDF cells come
@@ -72,7 +74,11 @@ TAB_MS_RATIO = TAB_MS_FMS + 3
 #: the azimuths of wo an anisotropic conductor's loss table holds (wpt.core.bsdf.multiscatter)
 N_MS_SLICES = 17
 TAB_MS_PHI = TAB_MS_RATIO + 1
-TAB_WIDTH = TAB_MS_PHI + (N_MS_SLICES - 1) * N_MS
+TAB_MS_AX2 = TAB_MS_PHI + (N_MS_SLICES - 1) * N_MS
+TAB_MS_AY2 = TAB_MS_AX2 + 1
+TAB_MS_A0 = TAB_MS_AY2 + 1
+TAB_MS_ASCALE = TAB_MS_A0 + 1
+TAB_WIDTH = TAB_MS_ASCALE + 1
 
 def es_grid() -> np.ndarray:
     """The mu nodes of the plastic coat-albedo table: (j/(N_ES - 1))^2, dense near grazing, where

@@ -33,18 +33,21 @@ wpt's disk cache like the plastic's coat table; E_avg is exact for the interpola
 
 **Anisotropic conductors** (:mod:`wpt.core.bsdf.anisotropic`): E depends on wo's azimuth too,
 so the row holds the loss of the anisotropic lobe itself at :data:`wpt.core.tables.N_MS_SLICES`
-azimuths of wo, uniform in u = sin^2(phi) from the tangent (u = 0) to the bitangent (u = 1) (the
-lobe is symmetric about both axes, so u covers every azimuth; E is nearly linear in u, in which
-the projected roughness alpha(phi)^2 = alpha_x^2 + (alpha_y^2 - alpha_x^2) u is linear), each
-slice on the same mu nodes, and the kernel interpolates linearly in u between the two slices
-around wo's (and, for Kulla-Conty's 1 - E(wi), wi's) azimuth. E is the renderer's anisotropic
-eval integrated in float64 (:func:`wpt.core.albedo.anisotropic_lobe_albedo`) and kept in the disk
-cache. E_avg = (1/pi) int E(w) cos dw is exact for the interpolant (:func:`slice_weights`, then
-:func:`average`), so Turquin's and Kulla-Conty's albedo is 1 with F = 1 again, to the table's
-interpolation error, and Kulla-Conty's lobe stays reciprocal. (Deviation: the issue that asked
-for anisotropy suggested the isotropic table at wo's projected alpha; measured, that overshoots
-by up to 3.4x at normal incidence for alpha = 1, a = 0.9, where the projected alpha is alpha_x
-while the lobe loses far less; see docs/energy.md.)
+azimuths of wo, each on the same mu nodes (those of the smaller alpha), and the kernel
+interpolates linearly between the two slices around wo's (and, for Kulla-Conty's 1 - E(wi),
+wi's) azimuth. The slices are uniform in wo's projected roughness alpha(phi) = sqrt(cos^2(phi)
+alpha_x^2 + sin^2(phi) alpha_y^2) (Heitz 2014 eq. 80), which governs E much as alpha does for an
+isotropic lobe: uniform in phi or sin^2(phi), the slices would leave the few degrees about the
+smoother axis, where alpha(phi) and E change fastest, under-resolved (1% errors at grazing,
+measured). The lobe is symmetric about both axes, so these azimuths in [0, pi/2] cover all. E is
+the renderer's anisotropic eval integrated in float64
+(:func:`wpt.core.albedo.anisotropic_lobe_albedo`) and kept in the disk cache. E_avg = (1/pi)
+int E(w) cos dw is exact for the interpolant (:func:`slice_weights`, then :func:`average`), so
+Turquin's and Kulla-Conty's albedo is 1 with F = 1 again, to the table's interpolation error,
+and Kulla-Conty's lobe stays reciprocal. (Deviation: the issue that asked for anisotropy
+suggested the isotropic table at wo's projected alpha; measured, that overshoots by up to 3.4x
+at normal incidence for alpha = 1, a = 0.9, where the projected alpha is alpha_x while the lobe
+loses far less; see docs/energy.md.)
 """
 
 from __future__ import annotations
@@ -143,31 +146,42 @@ def share_ratio(f0: np.ndarray, f_ms: np.ndarray) -> float:
     return max(float(np.mean(f0)), 1e-6) / max(float(np.mean(f_ms)), 1e-6)  # guard: ms-kc-ratio
 
 
-#: The azimuths of wo of an anisotropic conductor's loss slices, uniform in u = sin^2(phi) (see the
-#: module docstring).
-SLICE_U = np.linspace(0.0, 1.0, tables.N_MS_SLICES)
-SLICE_PHI = np.arcsin(np.sqrt(SLICE_U))
+def slice_alphas(alpha_x: float, alpha_y: float) -> np.ndarray:
+    """The projected alphas of an anisotropic conductor's slices: N_MS_SLICES values uniform from
+    min(alpha_x, alpha_y) to max(alpha_x, alpha_y) (see the module docstring)."""
+    return np.linspace(min(alpha_x, alpha_y), max(alpha_x, alpha_y), tables.N_MS_SLICES)
 
 
-def slice_weights() -> np.ndarray:
+def slice_azimuths(alpha_x: float, alpha_y: float) -> np.ndarray:
+    """The azimuths phi_k in [0, pi/2] of wo (from the tangent) whose projected alpha is
+    :func:`slice_alphas`' k-th: sin^2(phi) = (alpha_x^2 - a^2) / (alpha_x^2 - alpha_y^2)."""
+    a = slice_alphas(alpha_x, alpha_y)
+    u = np.clip((alpha_x**2 - a**2) / (alpha_x**2 - alpha_y**2), 0.0, 1.0)
+    return np.arcsin(np.sqrt(u))
+
+
+def slice_weights(alpha_x: float, alpha_y: float) -> np.ndarray:
     """The weights of the slices in the azimuthal mean (2/pi) int_0^{pi/2} E(phi) dphi of the
-    kernel's interpolant, linear in u = sin^2(phi) between the slices: (2/pi) int of each hat
-    function of u over phi, by 32-point Gauss-Legendre on each cell's phi interval (the hats are
+    kernel's interpolant (linear in the projected alpha between the slices): (2/pi) int of each
+    hat function over phi, by 32-point Gauss-Legendre on each slice's phi interval (the hats are
     smooth there), exact to rounding."""
     x, w = gauss_legendre(32)
-    out = np.zeros(len(SLICE_U))
-    for k in range(len(SLICE_U) - 1):
-        a, b = SLICE_PHI[k], SLICE_PHI[k + 1]
-        phi = 0.5 * (b - a) * (x + 1.0) + a
-        f = (np.sin(phi) ** 2 - SLICE_U[k]) / (SLICE_U[k + 1] - SLICE_U[k])
-        out[k] += np.sum(0.5 * (b - a) * w * (1.0 - f))
-        out[k + 1] += np.sum(0.5 * (b - a) * w * f)
+    a = slice_alphas(alpha_x, alpha_y)
+    edges = np.sort(slice_azimuths(alpha_x, alpha_y))
+    out = np.zeros(len(a))
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        phi = 0.5 * (hi - lo) * (x + 1.0) + lo
+        pos = (np.sqrt(alpha_x**2 * np.cos(phi) ** 2 + alpha_y**2 * np.sin(phi) ** 2) - a[0]) / (a[1] - a[0])
+        k = np.clip(np.floor(pos).astype(int), 0, len(a) - 2)
+        f = pos - k
+        np.add.at(out, k, 0.5 * (hi - lo) * w * (1.0 - f))
+        np.add.at(out, k + 1, 0.5 * (hi - lo) * w * f)
     return out * (2.0 / np.pi)
 
 
 def anisotropic_albedo_table(ndf_name: str, alpha_x: float, alpha_y: float, masking: str) -> np.ndarray:
-    """E with F = 1 of an anisotropic lobe, (N_MS_SLICES, N_MS): at the azimuths SLICE_PHI (rows)
-    and the mu nodes of :func:`albedo_nodes` at the smaller of the two alphas (columns: the nodes
+    """E with F = 1 of an anisotropic lobe, (N_MS_SLICES, N_MS): at the azimuths
+    :func:`slice_azimuths` (rows) and the mu nodes of :func:`albedo_nodes` at the smaller of the two alphas (columns: the nodes
     cluster where the sharper profile bends E), from wpt's disk cache or computed (a few
     seconds)."""
     alpha = min(float(alpha_x), float(alpha_y))
@@ -175,10 +189,11 @@ def anisotropic_albedo_table(ndf_name: str, alpha_x: float, alpha_y: float, mask
     def build():
         mu = np.maximum(albedo_nodes(alpha), MU_HORIZON)
         s = np.sqrt(1.0 - mu * mu)
-        wo = np.stack([np.outer(np.cos(SLICE_PHI), s), np.outer(np.sin(SLICE_PHI), s),
-                       np.broadcast_to(mu, (len(SLICE_PHI), len(mu)))], -1).reshape(-1, 3)
+        phi = slice_azimuths(alpha_x, alpha_y)
+        wo = np.stack([np.outer(np.cos(phi), s), np.outer(np.sin(phi), s),
+                       np.broadcast_to(mu, (len(phi), len(mu)))], -1).reshape(-1, 3)
         e = albedo.anisotropic_lobe_albedo(ndf_name, alpha_x, alpha_y, masking, wo)
-        return {"e": np.clip(e, 0.0, 1.0).reshape(len(SLICE_PHI), len(mu))}  # guard: ms-aniso-albedo-clip
+        return {"e": np.clip(e, 0.0, 1.0).reshape(len(phi), len(mu))}  # guard: ms-aniso-albedo-clip
 
     k = cache.key("multiscatter-aniso", _warp.source_digest(), wp.__version__, ndf_name, float(alpha_x),
                   float(alpha_y), masking)
@@ -205,11 +220,15 @@ def table_columns(material, row: np.ndarray) -> np.ndarray:
         _mu, e = lobe_albedo_table(material.ndf, float(material.alpha), material.masking)
         _fill_block(row, material, e, average(material.alpha, e), material.alpha)
         return row
-    e = anisotropic_albedo_table(material.ndf, *material.alphas(), material.masking)
-    e_mean = slice_weights() @ e  # the azimuthal mean of the kernel's interpolant
-    node_alpha = min(material.alphas())
+    ax, ay = material.alphas()
+    e = anisotropic_albedo_table(material.ndf, ax, ay, material.masking)
+    e_mean = slice_weights(ax, ay) @ e  # the azimuthal mean of the kernel's interpolant
+    node_alpha = min(ax, ay)
     _fill_block(row, material, e[0], average(node_alpha, e_mean), node_alpha)
     row[tables.TAB_MS_PHI : tables.TAB_MS_PHI + (len(e) - 1) * N_MS] = (1.0 - e[1:]).reshape(-1)
+    row[tables.TAB_MS_AX2], row[tables.TAB_MS_AY2] = ax * ax, ay * ay
+    row[tables.TAB_MS_A0] = min(ax, ay)
+    row[tables.TAB_MS_ASCALE] = (tables.N_MS_SLICES - 1) / abs(ax - ay)  # ax != ay: the material is anisotropic
     return row
 
 
@@ -286,13 +305,13 @@ def make_lookup(anisotropic: bool) -> Lookup:
         lost = loss_at(tab, m, w[2], 0)
         if wp.static(anisotropic):
             if ids[m].anisotropic != 0:
-                # u = sin^2(phi) in slice units (the slices are uniform in u; the pole takes u = 0)
+                # w's projected alpha in slice units (the slices are uniform in it; the pole takes alpha_x)
                 top = type(w[0])(tables.N_MS_SLICES - 1)
                 r2 = w[0] * w[0] + w[1] * w[1]
-                u = type(r2)(0.0)
+                a2 = tab[m, tables.TAB_MS_AX2]
                 if r2 > type(r2)(0.0):  # guard: ms-slice-pole
-                    u = w[1] * w[1] / r2
-                x = table_pos(u * top, top)
+                    a2 = (w[0] * w[0] * a2 + w[1] * w[1] * tab[m, tables.TAB_MS_AY2]) / r2
+                x = table_pos((wp.sqrt(a2) - tab[m, tables.TAB_MS_A0]) * tab[m, tables.TAB_MS_ASCALE], top)
                 k = wp.min(int(x), tables.N_MS_SLICES - 2)  # guard: ms-slice-last
                 f = x - type(x)(k)
                 lost = (type(f)(1.0) - f) * loss_at(tab, m, w[2], slice_offset(k)) + f * loss_at(

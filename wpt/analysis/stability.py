@@ -44,7 +44,7 @@ import numpy as np
 
 from wpt import scene as sc
 from wpt.core.quadrature import composite_gl, reflect_h_grid
-from wpt.names import CONDUCTORS, MASKINGS, SAMPLERS, default_sampler, samplers_for, walk_ndfs
+from wpt.names import CONDUCTORS, MASKINGS, SAMPLERS, anisotropic_ndfs, default_sampler, samplers_for, walk_ndfs
 from wpt.scene.camera import sphere_mask
 from wpt.scene.spec import Camera, Material
 
@@ -107,7 +107,9 @@ NDF_FUNCS = ("D", "Lambda", "G1", "pdf", "sample", "pdf@sample")
 BSDF_FUNCS = ("eval", "bsdf_pdf", "wi", "weight")
 #: the conductor's multiple-scattering modes, swept as kinds of their own (conductor materials)
 MS_KINDS = ("turquin", "kulla-conty", "random-walk")
-KINDS = ("conductor", "plastic", *MS_KINDS)
+#: the conductor at anisotropy 0.9 (alpha_x / alpha_y = 10), swept as a kind of its own
+ANISOTROPY_KIND, SWEEP_ANISOTROPY = "anisotropic", 0.9
+KINDS = ("conductor", "plastic", *MS_KINDS, ANISOTROPY_KIND)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -121,6 +123,8 @@ class Grid:
     plastic_maskings: tuple[str, ...] | None = None  # None: all selected
     #: alphas of the multiple-scattering modes (each rough one builds an albedo table, ~0.5 s)
     multiscatter_alphas: tuple[float, ...] = ALPHAS
+    #: alphas of the anisotropic conductor (the geometric mean of alpha_x and alpha_y)
+    anisotropic_alphas: tuple[float, ...] = ALPHAS
     #: alphas of the albedo quadrature (rough lobes; mu_o are the positive cos values)
     albedo_alphas: tuple[float, ...] = (1e-3, 1e-2, 0.1, 0.5, 1.0)
     #: alphas of the subnormal-cosine pass (NaN/Inf/negative/invalid samples only, see EXTREME_COS)
@@ -135,6 +139,7 @@ REDUCED = Grid(
     plastic_alphas=(0.0, 1e-3, 1.0),
     plastic_maskings=("height-correlated",),
     multiscatter_alphas=(1e-3, 1.0),
+    anisotropic_alphas=(1e-3, 1e-2, 1.0),
     albedo_alphas=(1e-3, 0.1, 1.0),
     extreme_alphas=(1e-3, 1.0),
 )
@@ -526,13 +531,16 @@ _ROWS: dict = {}
 
 
 def _material(kind, ndf, alpha, sampler, masking, fresnel="conductor"):
-    """The sweep's material of ``kind``: gold, a plastic of base 0.8, or a gold conductor with the
-    multiple-scattering mode ``kind`` (one of :data:`MS_KINDS`)."""
+    """The sweep's material of ``kind``: gold, a plastic of base 0.8, a gold conductor with the
+    multiple-scattering mode ``kind`` (one of :data:`MS_KINDS`), or the gold conductor at
+    anisotropy :data:`SWEEP_ANISOTROPY` (``anisotropic``)."""
     eta, k = CONDUCTORS["gold"]
     mode = kind if kind in MS_KINDS else "none"
-    return Material(kind="conductor" if mode != "none" else kind, ndf=ndf, alpha=alpha, sampler=sampler,
+    conductor = mode != "none" or kind == ANISOTROPY_KIND
+    return Material(kind="conductor" if conductor else kind, ndf=ndf, alpha=alpha, sampler=sampler,
                     masking=masking, fresnel=fresnel, eta=tuple(f32(eta)), k=tuple(f32(k)),
-                    base=tuple(f32((0.8, 0.8, 0.8))), coat_ior=1.5, multiscatter=mode)
+                    base=tuple(f32((0.8, 0.8, 0.8))), coat_ior=1.5, multiscatter=mode,
+                    anisotropy=SWEEP_ANISOTROPY if kind == ANISOTROPY_KIND else 0.0)
 
 
 def _material_row(kind, ndf, alpha, masking, sampler):
@@ -749,9 +757,12 @@ def albedo(ndfs, maskings, alphas, mus) -> list[dict]:
 
 def _kind_grid(kind, name, maskings, grid: Grid) -> tuple[tuple[float, ...], list[str]]:
     """(alphas, maskings) of one kind's cells for NDF ``name``: the random walk only where it
-    exists (a visible-normal NDF, height-correlated masking)."""
+    exists (a visible-normal NDF, height-correlated masking), the anisotropic conductor only for
+    the NDFs with anisotropic roughness."""
     if kind == "conductor":
         return grid.alphas, list(maskings)
+    if kind == ANISOTROPY_KIND:
+        return grid.anisotropic_alphas, list(maskings) if name in anisotropic_ndfs() else []
     if kind in MS_KINDS:
         if kind == "random-walk":
             ok = name in walk_ndfs() and "height-correlated" in maskings

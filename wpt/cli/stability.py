@@ -18,7 +18,7 @@ from wpt.errors import WptError, unknown_choice
 NDF_NAMES = ("phong", "gaussian", "beckmann", "trowbridge_reitz", "ggx")
 SAMPLER_NAMES = ("vndf", "dcos", "cosine", "uniform")
 MASKING_NAMES = ("height-correlated", "separable", "vcavity")
-KIND_NAMES = ("conductor", "plastic", "turquin", "kulla-conty", "random-walk")
+KIND_NAMES = ("conductor", "plastic", "turquin", "kulla-conty", "random-walk", "anisotropic")
 
 
 def add_parser(subparsers, formatter_class):
@@ -42,8 +42,9 @@ def add_parser(subparsers, formatter_class):
     p.add_argument("--masking", metavar="NAME[,NAME...]|all", default="all",
                    help=f"Masking-shadowing functions ({', '.join(MASKING_NAMES)}).")
     p.add_argument("--kind", metavar="KIND[,KIND...]|all", default="all",
-                   help=f"BRDFs ({', '.join(KIND_NAMES)}: the last three are the conductor with that "
-                        "multiple-scattering mode; random-walk where it exists).")
+                   help=f"BRDFs ({', '.join(KIND_NAMES)}: turquin, kulla-conty and random-walk are the "
+                        "conductor with that multiple-scattering mode, random-walk where it exists; anisotropic "
+                        "the conductor at anisotropy 0.9, for beckmann, trowbridge_reitz and ggx).")
     p.add_argument("--grid", choices=("full", "reduced"), default="full",
                    help="Input grid: full (the whole sweep) or reduced (the test suite's).")
     p.add_argument("--perturbations", type=int, metavar="N", default=16,

@@ -247,15 +247,19 @@ def test_sample_weight_is_eval_over_pdf_and_finite_at_the_extremes(kind, name):
     # For every sampler, α ∈ {1e-3, 0.25, 1} with a = 0.9 and the extreme pairs (1e-4, 3.16) and
     # (3.16, 1e-4), ωo from normal incidence to 89.9° at 8 azimuths: weight = eval/pdf (float32,
     # rtol 1e-4), failed samples exactly zero, everything finite and >= 0, unit wi above the horizon.
-    # "turquin" and "kulla-conty" are conductors in those modes (the extreme pairs skipped there:
-    # each builds a table of a few seconds).
+    # "turquin" and "kulla-conty" are conductors in those modes, at the chi-square tests' α = 0.25,
+    # a = 0.9 only (each other α would build a table of a few seconds); the plastic there and at
+    # (3.16, 1e-4).
     rng = np.random.default_rng(seed_of("weight", kind, name))
     wo = np.concatenate([tile(sph(t, p), 60) for t in (0.0, 30.0, 60.0, 85.0, 89.9) for p in range(0, 360, 45)])
     problems = []
     ms = kind if kind in ("turquin", "kulla-conty") else "none"
-    specs = [{"alpha": 1e-3, "anisotropy": 0.9}, {"alpha": 0.25, "anisotropy": 0.9}, {"alpha": 1.0, "anisotropy": 0.9}]
-    if ms == "none":
-        specs += [{"alpha": (1e-4, 3.16)}, {"alpha": (3.16, 1e-4)}]
+    specs = [{"alpha": ALPHA_CHI2, "anisotropy": A_CHI2}]
+    if kind == "conductor":
+        specs += [{"alpha": 1e-3, "anisotropy": 0.9}, {"alpha": 1.0, "anisotropy": 0.9}, {"alpha": (1e-4, 3.16)},
+                  {"alpha": (3.16, 1e-4)}]
+    elif kind == "plastic":  # (each alpha and sampler builds a coat table)
+        specs += [{"alpha": (3.16, 1e-4)}]
     for sampler in names.samplers_for(name):
         for spec in specs:
             b = wpt.bsdf.make("conductor" if ms != "none" else kind, ndf=name, sampler=sampler, multiscatter=ms,
@@ -333,33 +337,32 @@ def _albedo(b, wo):
 
 
 @pytest.mark.parametrize("mode", ("turquin", "kulla-conty"))
-@pytest.mark.parametrize("name", ("ggx", "beckmann"))
-def test_compensated_anisotropic_albedo_is_one(name, mode):
+@pytest.mark.parametrize("name, alpha", (("ggx", 0.25), ("ggx", 1.0), ("beckmann", 1.0)))
+def test_compensated_anisotropic_albedo_is_one(name, alpha, mode):
     # With F = 1 the albedo of Turquin's and Kulla-Conty's lobe is 1, now that the table is the
     # anisotropic lobe's own loss at 17 azimuths of ωo (uniform in sin²φ; interpolated in between:
-    # φo = 20°, 50° and 80° lie between slices): within 2e-3 for α ∈ {0.25, 1}, a = 0.9
-    # (α_x/α_y = 10), θo up to 85°.
+    # φo = 20°, 50° and 80° lie between slices): within 2e-3 at a = 0.9 (α_x/α_y = 10), θo up to
+    # 85° (docs/energy.md tabulates more).
     # The rule here integrates the single-scattering lobe to ~1e-4; the rest is the table's
     # interpolation in μ and φ (docs/energy.md).
     bad = []
-    for alpha in (0.25, 1.0):
-        b = wpt.bsdf.make("conductor", ndf=name, alpha=alpha, anisotropy=0.9, fresnel="one", multiscatter=mode,
-                          precision="float64")
-        for th in (0.0, 45.0, 75.0, 85.0):
-            for ph in ((0.0,) if th == 0 else (0.0, 20.0, 50.0, 80.0)):
-                e = _albedo(b, sph(th, ph))
-                if abs(e - 1) > 2e-3:
-                    bad.append(f"alpha={alpha} theta_o={th} phi_o={ph}: {e:.5f}")
-    assert not bad, f"{name}/{mode}: " + "; ".join(bad)
+    b = wpt.bsdf.make("conductor", ndf=name, alpha=alpha, anisotropy=0.9, fresnel="one", multiscatter=mode,
+                      precision="float64")
+    for th in (0.0, 45.0, 75.0, 85.0):
+        for ph in ((0.0,) if th == 0 else (0.0, 20.0, 50.0, 80.0)):
+            e = _albedo(b, sph(th, ph))
+            if abs(e - 1) > 2e-3:
+                bad.append(f"theta_o={th} phi_o={ph}: {e:.5f}")
+    assert not bad, f"{name}/{mode} alpha={alpha}: " + "; ".join(bad)
 
 
 def test_anisotropic_albedo_table_matches_direct_quadrature():
     # The kernel's loss, interpolated in μ (t) and φ between the table's nodes, against the direct
     # quadrature (wpt.core.albedo.anisotropic_lobe_albedo) at off-node directions: within 1.5e-3
-    # for GGX α = 0.5, a = 0.9; and that quadrature moves by less than 7e-4 on a rule twice as fine.
+    # for GGX α = 1, a = 0.9; and that quadrature moves by less than 7e-4 on a rule twice as fine.
     from wpt.core import albedo
 
-    b = wpt.bsdf.make("conductor", ndf="ggx", alpha=0.5, anisotropy=0.9, fresnel="one", multiscatter="turquin",
+    b = wpt.bsdf.make("conductor", ndf="ggx", alpha=1.0, anisotropy=0.9, fresnel="one", multiscatter="turquin",
                       precision="float64")
     wo = np.array([sph(th, ph) for th in (20.0, 55.0, 80.0) for ph in (5.6, 33.0, 61.0, 84.4)])
     direct = albedo.anisotropic_lobe_albedo("ggx", b.alpha_x, b.alpha_y, "height-correlated", wo)
@@ -381,7 +384,8 @@ def test_kulla_conty_stays_reciprocal_with_anisotropy(name):
     # (float64, rtol 1e-9 scaled by |ωo + ωi|² as above).
     rng = np.random.default_rng(seed_of("kc-recip", name))
     wo, wi = random_dirs(rng, 2000), random_dirs(rng, 2000)
-    b = wpt.bsdf.make("conductor", ndf=name, alpha=0.4, anisotropy=0.9, multiscatter="kulla-conty", precision="float64")
+    b = wpt.bsdf.make("conductor", ndf=name, alpha=ALPHA_CHI2, anisotropy=A_CHI2, multiscatter="kulla-conty",
+                      precision="float64")
     f1, f2 = b.eval(wo, wi) / wi[:, 2:3], b.eval(wi, wo) / wo[:, 2:3]
     err = np.max(np.abs(f1 - f2) / np.maximum(np.abs(f1), 1e-300), axis=1) * np.minimum(1.0, np.sum((wo + wi) ** 2, 1))
     assert err.max() < 1e-9

@@ -228,7 +228,7 @@ def test_an_anisotropic_kernel_renders_an_isotropic_scene_bit_identically(monkey
     # the anisotropic kernel runs an isotropic material's own code and frame: same pixels
     from wpt.render import renderer as R
 
-    scene = S.with_resolution(S.default_ladder("ggx", (0.3, 0.7), rows=("metal", "plastic"), spp=4), 48, 48)
+    scene = S.with_resolution(S.default_ladder("ggx", (0.3, 0.7), spp=4), 48, 48)  # the highlight test's kernels
     iso = R.render(scene, threads=1).image
     config = R.scene_config(scene)
     monkeypatch.setattr(R, "scene_config", lambda s: (*config[:5], True))

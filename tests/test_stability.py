@@ -645,10 +645,9 @@ GUARD_CASES: dict[str, list[Case]] = {
     "ms-slice-last": [Case("wo along the bitangent (u = 1, the last slice's end): the limit from inside",
                            lambda: (_aniso_ms_eval(sph(1.0, math.pi / 2)), _aniso_ms_eval(sph(1.0, math.pi / 2 - 1e-5))),
                            lambda v: bool(np.all(np.isfinite(v[0])) and np.allclose(v[0], v[1], rtol=1e-4)))],
-    "ms-aniso-albedo-clip": [Case("alpha (2e-3, 1e-3), where E ~ 1 - 1e-6 and quadrature rounding could pass 1: "
-                                  "E in [0, 1]",
-                                  lambda: wpt.core.bsdf.multiscatter.anisotropic_albedo_table(
-                                      "beckmann", 2e-3, 1e-3, "height-correlated"),
+    "ms-aniso-albedo-clip": [Case("alpha (2e-3, 1e-3), where E ~ 1 - 1e-6 and quadrature rounding could pass 1 "
+                                  "(a coarse 24 x 48 rule, more so): E in [0, 1]",
+                                  lambda: _coarse_aniso_table("beckmann", 2e-3, 1e-3),
                                   lambda e: bool(np.all(np.isfinite(e)) and np.all((e >= 0) & (e <= 1))))],
     "tangent-degenerate": [Case("a sphere whose tangents are all zero (a pole everywhere): the normal's own frame, "
                                 "no sample dropped",
@@ -666,8 +665,20 @@ GUARD_CASES: dict[str, list[Case]] = {
 
 def _aniso_ms_eval(wo):
     """Kulla-Conty's eval of an anisotropic GGX conductor at wo and a fixed wi (float32)."""
-    b = wpt.bsdf.make("conductor", alpha=0.3, anisotropy=0.9, multiscatter="kulla-conty")
+    b = wpt.bsdf.make("conductor", alpha=0.25, anisotropy=0.9, multiscatter="kulla-conty")  # test_anisotropy's table
     return b.eval(np.array([wo]), np.array([unit(0.3, -0.2, 0.9)]))[0]
+
+
+def _coarse_aniso_table(ndf, ax, ay):
+    """wpt.core.bsdf.multiscatter.anisotropic_albedo_table on a 24 x 48 rule (its own cache key)."""
+    from wpt.core import albedo
+
+    old = albedo.ANISO_THETA_NODES, albedo.ANISO_PHI_NODES
+    albedo.ANISO_THETA_NODES, albedo.ANISO_PHI_NODES = 24, 48
+    try:
+        return wpt.core.bsdf.multiscatter.anisotropic_albedo_table(ndf, ax, ay, "height-correlated")
+    finally:
+        albedo.ANISO_THETA_NODES, albedo.ANISO_PHI_NODES = old
 
 
 def _render_zero_tangents():

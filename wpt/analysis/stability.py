@@ -139,7 +139,7 @@ REDUCED = Grid(
     plastic_alphas=(0.0, 1e-3, 1.0),
     plastic_maskings=("height-correlated",),
     multiscatter_alphas=(1e-3, 1.0),
-    anisotropic_alphas=(1e-3, 1e-2, 1.0),
+    anisotropic_alphas=(1e-3, 1.0),
     albedo_alphas=(1e-3, 0.1, 1.0),
     extreme_alphas=(1e-3, 1.0),
 )

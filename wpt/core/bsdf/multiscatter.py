@@ -196,7 +196,7 @@ def anisotropic_albedo_table(ndf_name: str, alpha_x: float, alpha_y: float, mask
         return {"e": np.clip(e, 0.0, 1.0).reshape(len(phi), len(mu))}  # guard: ms-aniso-albedo-clip
 
     k = cache.key("multiscatter-aniso", _warp.source_digest(), wp.__version__, ndf_name, float(alpha_x),
-                  float(alpha_y), masking)
+                  float(alpha_y), masking, albedo.ANISO_THETA_NODES, albedo.ANISO_PHI_NODES)
     return cache.load_or_build("multiscatter-aniso", k, build, keys=("e",))["e"]
 
 

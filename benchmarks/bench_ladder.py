@@ -23,10 +23,10 @@ walk's mean number of bounces and time per walk per alpha.
 With ``--anisotropy A`` it measures only the cost of anisotropy: per NDF, --pairs rounds of one
 render of the ladder at anisotropy A and one isotropic (first or last in turn), the median
 per-round ratio of samples per CPU second (anisotropic / isotropic); and, with Mitsuba 3, --pairs
-alternated renders of the same anisotropic ladder in both (Mitsuba's ``alpha_u``/``alpha_v`` on
-meshes whose uvs make dp/du the azimuthal direction, wpt with --masking separable), the median
-ratio of samples/s and the per-rung mean radiance of the two (a check that both render the same
-anisotropic lobe).
+rounds of four renders, wpt and Mitsuba on the isotropic and on the same anisotropic ladder
+(Mitsuba's ``alpha_u``/``alpha_v`` on meshes whose uvs make dp/du the azimuthal direction, wpt with
+--masking separable), the median per-round ratio of samples/s for each ladder and the per-rung
+mean radiance of the two (a check that both render the same anisotropic lobe).
 
 Machines are noisy: every ratio is measured within this one run.
 """
@@ -81,60 +81,46 @@ def anisotropy_cost(ndfs, a, spp, res, pairs, have_mi):
               f"{np.median(speed['iso']) / 1e6:.3f} isotropic: {np.median(ratios):.3f}x (rounds: "
               + ", ".join(f"{x:.3f}" for x in ratios) + ")")
         if have_mi:
-            _anisotropy_vs_mitsuba(ndf, a, scenes["aniso"], spp, res, pairs)
+            _anisotropy_vs_mitsuba(ndf, a, scenes, spp, res, pairs)
 
 
-def _anisotropy_vs_mitsuba(ndf, a, scene, spp, res, pairs):
-    """Alternated wpt / Mitsuba llvm_ad_rgb renders of the anisotropic ladder: the median samples/s
-    ratio and the rungs' mean radiance in both (wpt's last render, Mitsuba's last)."""
+def _anisotropy_vs_mitsuba(ndf, a, scenes, spp, res, pairs):
+    """``pairs`` rounds of four renders, wpt and Mitsuba llvm_ad_rgb on the isotropic and the
+    anisotropic ladder (the order reversed every other round): the median per-round wpt/Mitsuba
+    samples/s ratio of each ladder, each renderer's anisotropic/isotropic ratio, and the rungs'
+    mean radiance in both on the anisotropic ladder (the last renders)."""
     from wpt.analysis.compare import LadderLayout, ladder_regions  # the spheres' masks, from the camera
+    from wpt.io.images import read_exr
 
-    out = []
+    ratio = {"iso": [], "aniso": []}
+    cost = {"wpt": [], "mitsuba": []}
     with tempfile.TemporaryDirectory() as tmp:
-        from wpt.io.images import read_exr
-
-        for _ in range(pairs):
-            w = wpt_runs(scene, 1, 2)
-            m = run_mitsuba(ndf, spp, res, 1, Path(tmp) / "a.exr", "llvm_ad_rgb", anisotropy=a)
-            out.append(w["samples_per_s"] / m["samples_per_s"])
-        mi_img = read_exr(Path(tmp) / "a.exr")[0]
-    print(f"{ndf}: wpt / Mitsuba llvm_ad_rgb samples/s on the anisotropic ladder: {np.median(out):.2f}x (pairs: "
-          + ", ".join(f"{x:.2f}" for x in out) + ")")
+        for k in range(pairs):
+            speed = {}
+            for key in (("iso", "aniso") if k % 2 == 0 else ("aniso", "iso")):
+                w = wpt_runs(scenes[key], 1, 2)
+                m = run_mitsuba(ndf, spp, res, 1, Path(tmp) / f"{key}.exr", "llvm_ad_rgb",
+                                anisotropy=a if key == "aniso" else None)
+                speed[key] = (w["samples_per_s"], m["samples_per_s"])
+                ratio[key].append(speed[key][0] / speed[key][1])
+                if key == "aniso":
+                    w_img = w["image"]
+            cost["wpt"].append(speed["aniso"][0] / speed["iso"][0])
+            cost["mitsuba"].append(speed["aniso"][1] / speed["iso"][1])
+        mi_img = read_exr(Path(tmp) / "aniso.exr")[0]
+    for key, label in (("iso", "isotropic"), ("aniso", f"anisotropic (a = {a})")):
+        print(f"{ndf}: wpt / Mitsuba llvm_ad_rgb samples/s, {label} ladder: {np.median(ratio[key]):.2f}x (rounds: "
+              + ", ".join(f"{x:.2f}" for x in ratio[key]) + ")")
+    for who in ("wpt", "mitsuba"):
+        print(f"{ndf}: {who} anisotropic / isotropic samples/s (wall): {np.median(cost[who]):.3f}x")
+    scene = scenes["aniso"]
     layout = LadderLayout(roughness=scene.ladder.roughness, rows=scene.ladder.rows)
     masks = [r.mask for r in ladder_regions(scene.camera, layout) if r.kind == "rung"]
     lum = np.array([0.2126, 0.7152, 0.0722])
-    wm = [float((w["image"] @ lum)[mk].mean()) for mk in masks]
+    wm = [float((w_img @ lum)[mk].mean()) for mk in masks]
     mm = [float((mi_img @ lum)[mk].mean()) for mk in masks]
-    print(f"{ndf}: per-rung mean luminance wpt / Mitsuba: " + ", ".join(f"{x / y:.3f}" for x, y in zip(wm, mm)))
-
-
-def multiscatter_cost(ndfs, modes, spp, res, pairs):
-    """Print, per NDF and mode, the median over ``pairs`` rounds of CPU time per sample relative to
-    ``none`` (each round renders every mode and ``none``, ``none`` first in even rounds and last in
-    odd ones), and the samples per CPU second of each."""
-    from wpt.render.renderer import Renderer
-
-    print(f"multiple scattering: {res[0]}x{res[1]}, {spp} spp, 9 rungs r = 0.1..0.9, 2 threads, {pairs} rounds "
-          "(every mode and none, none first or last in turn); ratio = CPU seconds per sample / none's in the same "
-          "round (CPU time: less disturbed by other processes than wall time)")
-    print(f"{'ndf':9} {'mode':12} {'Msamples/cpu-s':>14} {'time/sample vs none':>20} {'per-round ratios'}")
-    for ndf in ndfs:
-        scenes = {m: ladder(ndf, spp, res, "height-correlated", m) for m in ("none", *modes)}
-        for m, sc in scenes.items():  # compile (and build the tables) outside the timing
-            Renderer(ladder(ndf, 1, (16, 8), "height-correlated", m))
-        ratios = {m: [] for m in modes}
-        speed = {m: [] for m in scenes}
-        for k in range(pairs):
-            order = ("none", *modes) if k % 2 == 0 else (*modes, "none")
-            secs = {m: wpt_runs(scenes[m], 1, 2)["cpu_seconds"] for m in order}
-            for m in modes:
-                ratios[m].append(secs[m] / secs["none"])
-            for m in scenes:
-                speed[m].append(res[0] * res[1] * spp / secs[m])
-        print(f"{ndf:9} {'none':12} {np.median(speed['none']) / 1e6:14.3f}")
-        for m in modes:
-            print(f"{ndf:9} {m:12} {np.median(speed[m]) / 1e6:14.3f} {np.median(ratios[m]):19.3f}x "
-                  + ", ".join(f"{x:.3f}" for x in ratios[m]))
+    print(f"{ndf}: per-rung mean luminance wpt / Mitsuba, anisotropic ladder: "
+          + ", ".join(f"{x / y:.3f}" for x, y in zip(wm, mm)))
 
 
 def wpt_runs(scene, runs, threads, accel="auto"):

@@ -209,7 +209,7 @@ def test_shapes_share_a_bottom_level_only_with_the_same_tangents():
 
 # --- kernels -----------------------------------------------------------------------------------
 
-ANISO_MARKERS = ("tangent_frame(surf, qface, qu, qv, ns)", "facet_alpha(wm, ax, ay)")
+ANISO_MARKERS = ("tangent_frame(surf, face, u, v, ns)", "facet_alpha(wm, ax, ay)")
 
 
 def test_an_isotropic_scene_compiles_no_anisotropic_code():

@@ -419,6 +419,15 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
     sample_light = _light_sampling(has_area, has_env, both, p_env)
 
     @wp.func(inline=True)
+    def shading_frame(surf: Surfaces, mats: Materials, m: int, face: int, u: float, v: float, ns: wp.vec3):
+        """(t, b) of the local frame: along the surface's tangents for an anisotropic material
+        (:func:`tangent_frame`), else any frame about ns (:func:`onb_from_normal`)."""
+        if wp.static(anisotropic):
+            if mats.ids[m].anisotropic != 0:
+                return tangent_frame(surf, face, u, v, ns)
+        return onb_from_normal(ns)
+
+    @wp.func(inline=True)
     def next_event(acc: Accel, surf: Surfaces, mats: Materials, lights: Lights, m: int, inst: int, p: wp.vec3,
                    ng: wp.vec3, nf: wp.vec3, ns: wp.vec3, t: wp.vec3, b: wp.vec3, wo: wp.vec3, lam_o: float,
                    eps: float, beta: wp.vec3, ul: float, u1: float, u2: float, skip: int, seed: int):
@@ -470,10 +479,7 @@ def make_path_kernel(ndfs, kinds, has_area: bool, has_env: bool, own_accel: bool
             ng, nf, ns = surface_frame(surf, qface, qu, qv, rd)
             if depth + 1 >= pas.max_depth:
                 break
-            t, b = onb_from_normal(ns)
-            if wp.static(anisotropic):
-                if mats.ids[m].anisotropic != 0:
-                    t, b = tangent_frame(surf, qface, qu, qv, ns)
+            t, b = shading_frame(surf, mats, m, qface, qu, qv, ns)
             wo = to_local(-rd, t, b, ns)
             lam_o = bsdf.lambda_o(wo, mats.ids, mats.par, m, mats.tab)  # shared by the light and BSDF samples
             eps = 1.0e-4 * (1.0 + wp.max(wp.abs(p[0]), wp.max(wp.abs(p[1]), wp.abs(p[2]))))

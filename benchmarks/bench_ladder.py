@@ -123,6 +123,35 @@ def _anisotropy_vs_mitsuba(ndf, a, scenes, spp, res, pairs):
           + ", ".join(f"{x / y:.3f}" for x, y in zip(wm, mm)))
 
 
+def multiscatter_cost(ndfs, modes, spp, res, pairs):
+    """Print, per NDF and mode, the median over ``pairs`` rounds of CPU time per sample relative to
+    ``none`` (each round renders every mode and ``none``, ``none`` first in even rounds and last in
+    odd ones), and the samples per CPU second of each."""
+    from wpt.render.renderer import Renderer
+
+    print(f"multiple scattering: {res[0]}x{res[1]}, {spp} spp, 9 rungs r = 0.1..0.9, 2 threads, {pairs} rounds "
+          "(every mode and none, none first or last in turn); ratio = CPU seconds per sample / none's in the same "
+          "round (CPU time: less disturbed by other processes than wall time)")
+    print(f"{'ndf':9} {'mode':12} {'Msamples/cpu-s':>14} {'time/sample vs none':>20} {'per-round ratios'}")
+    for ndf in ndfs:
+        scenes = {m: ladder(ndf, spp, res, "height-correlated", m) for m in ("none", *modes)}
+        for m, sc in scenes.items():  # compile (and build the tables) outside the timing
+            Renderer(ladder(ndf, 1, (16, 8), "height-correlated", m))
+        ratios = {m: [] for m in modes}
+        speed = {m: [] for m in scenes}
+        for k in range(pairs):
+            order = ("none", *modes) if k % 2 == 0 else (*modes, "none")
+            secs = {m: wpt_runs(scenes[m], 1, 2)["cpu_seconds"] for m in order}
+            for m in modes:
+                ratios[m].append(secs[m] / secs["none"])
+            for m in scenes:
+                speed[m].append(res[0] * res[1] * spp / secs[m])
+        print(f"{ndf:9} {'none':12} {np.median(speed['none']) / 1e6:14.3f}")
+        for m in modes:
+            print(f"{ndf:9} {m:12} {np.median(speed[m]) / 1e6:14.3f} {np.median(ratios[m]):19.3f}x "
+                  + ", ".join(f"{x:.3f}" for x in ratios[m]))
+
+
 def wpt_runs(scene, runs, threads, accel="auto"):
     """Median figures of ``runs`` full renders (kernels compiled beforehand)."""
     from wpt.render.renderer import Renderer

@@ -75,7 +75,8 @@ def azimuth_uv(v, center):
     acos(y) / pi, of a sphere's vertices."""
     d = np.asarray(v, np.float64) - np.asarray(center, np.float64)
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    return np.stack([(np.arctan2(d[:, 0], d[:, 2]) + np.pi) / (2 * np.pi), np.arccos(np.clip(d[:, 1], -1, 1)) / np.pi], 1)
+    u = (np.arctan2(d[:, 0], d[:, 2]) + np.pi) / (2 * np.pi)
+    return np.stack([u, np.arccos(np.clip(d[:, 1], -1, 1)) / np.pi], 1)
 
 
 def build_scene(mi, ndf, spp, width, height, tmp, anisotropy=None):

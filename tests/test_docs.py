@@ -246,3 +246,10 @@ def test_energy_describes_every_multiscatter_mode_and_names_real_tests():
         assert f"def {name}(" in sources, name
     sheet = re.search(r"\(figures/(sheet_[^)]*_ms-all_[^)]*)\.png\)", text)
     assert sheet and figure_is_small(sheet.group(1)), "the contact sheet of the four modes"
+
+
+def test_model_shows_the_roughness_anisotropy_grid():
+    text = read("docs/model.md")
+    grid = re.search(r"\(figures/(ladder_ggx_[^)]*_a0\.0-0\.9x4_[^)]*)\.png\)", text)
+    assert grid and figure_is_small(grid.group(1))
+    assert "--anisotropy 0:0.9:4" in text

@@ -35,7 +35,8 @@ from wpt.core.ndf.beckmann import XLIM
 from wpt.core.shading import LAMBDA_MAX, ONE_MINUS_EPS
 
 ROOT = Path(__file__).resolve().parents[1]
-CORE = [ROOT / "wpt" / "core" / "shading.py", ROOT / "wpt" / "core" / "albedo.py", ROOT / "wpt" / "render" / "kernel.py",
+CORE = [ROOT / "wpt" / "core" / "shading.py", ROOT / "wpt" / "core" / "albedo.py",
+        ROOT / "wpt" / "render" / "kernel.py",
         *sorted((ROOT / "wpt" / "core" / "bsdf").glob("*.py")), *sorted((ROOT / "wpt" / "core" / "ndf").glob("*.py"))]
 GUARD_RE = re.compile(r"#\s*guard:\s*([A-Za-z0-9_.-]+)")
 
@@ -643,7 +644,8 @@ GUARD_CASES: dict[str, list[Case]] = {
     "ms-slice-pole": [Case("Kulla-Conty with anisotropy at wo = +z (no azimuth): slice 0, finite and > 0",
                            lambda: _aniso_ms_eval(Z), lambda v: bool(np.all(np.isfinite(v)) and np.all(v > 0)))],
     "ms-slice-last": [Case("wo along the bitangent (u = 1, the last slice's end): the limit from inside",
-                           lambda: (_aniso_ms_eval(sph(1.0, math.pi / 2)), _aniso_ms_eval(sph(1.0, math.pi / 2 - 1e-5))),
+                           lambda: (_aniso_ms_eval(sph(1.0, math.pi / 2)),
+                                    _aniso_ms_eval(sph(1.0, math.pi / 2 - 1e-5))),
                            lambda v: bool(np.all(np.isfinite(v[0])) and np.allclose(v[0], v[1], rtol=1e-4)))],
     "ms-aniso-albedo-clip": [Case("alpha (2e-3, 1e-3), where E ~ 1 - 1e-6 and quadrature rounding could pass 1 "
                                   "(a coarse 24 x 48 rule, more so): E in [0, 1]",

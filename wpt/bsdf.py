@@ -6,10 +6,10 @@ precision. Arguments are checked first; a bad one raises :class:`wpt.errors.WptE
 roughness or alpha a finite number in [0, 1], eta (RGB) finite > 0, k finite >= 0, base in [0, 1],
 coat_ior finite > 0, anisotropy in [0, 1] (not 0 only for the NDFs of
 :func:`wpt.names.anisotropic_ndfs` and not with ``random-walk``; alpha may also be a pair
-(alpha_x, alpha_y) instead), names known (a ``multiscatter`` mode other than ``none`` only for a conductor;
-``random-walk`` only where :func:`wpt.names.check_multiscatter` allows it); wo, wi (N, 3) finite in the chosen precision and not the zero
-vector (used as given, not normalized), u (N, 2) finite, the same N for every array
-(:func:`wpt.core.runner.check_arrays`).
+(alpha_x, alpha_y), each in [0, 3.1623], instead), names known (a ``multiscatter`` mode other than
+``none`` only for a conductor; ``random-walk`` only where :func:`wpt.names.check_multiscatter`
+allows it); wo, wi (N, 3) finite in the chosen precision and not the zero vector (used as given,
+not normalized), u (N, 2) finite, the same N for every array (:func:`wpt.core.runner.check_arrays`).
 """
 
 from __future__ import annotations
@@ -84,7 +84,8 @@ def _alpha(roughness, alpha) -> tuple[float, tuple[float, float] | None]:
         return runner.check_number("alpha", alpha, 0.0, 1.0), None
     if np.shape(alpha) != (2,):
         raise WptError(f"alpha must be a number or a pair (alpha_x, alpha_y), got {alpha!r}")
-    ax, ay = (runner.check_number(n, v, 0.0, 1.0 / ANISOTROPY_ASPECT_MIN) for n, v in zip(("alpha_x", "alpha_y"), alpha))
+    hi = 1.0 / ANISOTROPY_ASPECT_MIN  # the largest alpha_x Burley's split gives (alpha 1, anisotropy 1)
+    ax, ay = (runner.check_number(n, v, 0.0, hi) for n, v in zip(("alpha_x", "alpha_y"), alpha))
     return float(np.sqrt(ax * ay)), (ax, ay)
 
 

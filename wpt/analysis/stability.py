@@ -44,7 +44,7 @@ import numpy as np
 
 from wpt import scene as sc
 from wpt.core.quadrature import composite_gl, reflect_h_grid
-from wpt.names import CONDUCTORS, MASKINGS, SAMPLERS, anisotropic_ndfs, default_sampler, samplers_for, walk_ndfs
+from wpt.names import CONDUCTORS, MASKINGS, anisotropic_ndfs, default_sampler, samplers_for, walk_ndfs
 from wpt.scene.camera import sphere_mask
 from wpt.scene.spec import Camera, Material
 

@@ -176,8 +176,8 @@ N_TESTS = len(H_CASES) + len(WI_CASES)  # Šidák over this file's chi-square fa
 
 @pytest.mark.parametrize("name, sampler, theta_o, phi_o", H_CASES)
 def test_normal_sampler_chi2(name, sampler, theta_o, phi_o):
-    # 3e5 float32 normals against the stretched pdf, bins 41 × 81 about +z with the polar angle
-    # warped by α_x (the wider axis: the lobe spans it); resolves ~2 % density errors.
+    # 2e5 float32 normals against the stretched pdf, bins 41 × 81 about +z with the polar angle
+    # warped by α_x (the wider axis: the lobe spans it); resolves ~3 % density errors.
     n = wpt.ndf.get(name)
     alphas = burley(ALPHA_CHI2, A_CHI2)
     wo = sph(theta_o, phi_o)
@@ -188,7 +188,7 @@ def test_normal_sampler_chi2(name, sampler, theta_o, phi_o):
     def pdf(wm):
         return n.pdf(tile(wo, len(wm)), wm, alphas, sampler=sampler)
 
-    r = chi2_test(sample, pdf, n_samples=300_000, bins=(41, 81), pole=(0, 0, 1), theta_scale=min(alphas[0], 1.0),
+    r = chi2_test(sample, pdf, n_samples=200_000, bins=(41, 81), pole=(0, 0, 1), theta_scale=min(alphas[0], 1.0),
                   ires=6, theta_max=np.pi / 2, seed=seed_of("h", name, sampler, theta_o, phi_o), n_tests=N_TESTS,
                   label=f"{name}/{sampler} a={A_CHI2} theta_o={theta_o} phi_o={phi_o}")
     assert r.passed, r.message

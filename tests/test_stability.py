@@ -757,6 +757,10 @@ def test_sweep_covers_every_ndf_sampler_masking_and_kind(sweep):
                 want = mode != "random-walk" or name in wpt.names.walk_ndfs()
                 assert want == any(c["ndf"] == name and c["sampler"] == s and c["kind"] == mode
                                    for c in cells), (name, s, mode)
+            # the anisotropic conductor, for the NDFs with anisotropic roughness
+            want = name in wpt.names.anisotropic_ndfs()
+            assert want == any(c["ndf"] == name and c["sampler"] == s and c["kind"] == st.ANISOTROPY_KIND
+                               for c in cells), (name, s, "anisotropic")
         for f in st.NDF_FUNCS + st.BSDF_FUNCS:
             assert any(c["ndf"] == name and c["function"] == f for c in cells), (name, f)
     assert {c["alpha"] for c in cells} >= {0.0, f32(1e-7), f32(1e-4), f32(1e-3), 1.0}

@@ -123,8 +123,10 @@ class Grid:
     plastic_maskings: tuple[str, ...] | None = None  # None: all selected
     #: alphas of the multiple-scattering modes (each rough one builds an albedo table, ~0.5 s)
     multiscatter_alphas: tuple[float, ...] = ALPHAS
-    #: alphas of the anisotropic conductor (the geometric mean of alpha_x and alpha_y)
+    #: alphas of the anisotropic conductor (the geometric mean of alpha_x and alpha_y) and its
+    #: maskings (None: all selected)
     anisotropic_alphas: tuple[float, ...] = ALPHAS
+    anisotropic_maskings: tuple[str, ...] | None = None
     #: alphas of the albedo quadrature (rough lobes; mu_o are the positive cos values)
     albedo_alphas: tuple[float, ...] = (1e-3, 1e-2, 0.1, 0.5, 1.0)
     #: alphas of the subnormal-cosine pass (NaN/Inf/negative/invalid samples only, see EXTREME_COS)
@@ -140,6 +142,7 @@ REDUCED = Grid(
     plastic_maskings=("height-correlated",),
     multiscatter_alphas=(1e-3, 1.0),
     anisotropic_alphas=(1e-3, 1.0),
+    anisotropic_maskings=("height-correlated",),
     albedo_alphas=(1e-3, 0.1, 1.0),
     extreme_alphas=(1e-3, 1.0),
 )
@@ -762,7 +765,10 @@ def _kind_grid(kind, name, maskings, grid: Grid) -> tuple[tuple[float, ...], lis
     if kind == "conductor":
         return grid.alphas, list(maskings)
     if kind == ANISOTROPY_KIND:
-        return grid.anisotropic_alphas, list(maskings) if name in anisotropic_ndfs() else []
+        if name not in anisotropic_ndfs():
+            return grid.anisotropic_alphas, []
+        keep = grid.anisotropic_maskings
+        return grid.anisotropic_alphas, [m for m in maskings if keep is None or m in keep] or list(maskings[:1])
     if kind in MS_KINDS:
         if kind == "random-walk":
             ok = name in walk_ndfs() and "height-correlated" in maskings

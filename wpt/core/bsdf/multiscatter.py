@@ -181,9 +181,9 @@ def slice_weights(alpha_x: float, alpha_y: float) -> np.ndarray:
 
 def anisotropic_albedo_table(ndf_name: str, alpha_x: float, alpha_y: float, masking: str) -> np.ndarray:
     """E with F = 1 of an anisotropic lobe, (N_MS_SLICES, N_MS): at the azimuths
-    :func:`slice_azimuths` (rows) and the mu nodes of :func:`albedo_nodes` at the smaller of the two alphas (columns: the nodes
-    cluster where the sharper profile bends E), from wpt's disk cache or computed (a few
-    seconds)."""
+    :func:`slice_azimuths` (rows) and the mu nodes of :func:`albedo_nodes` at the smaller of the
+    two alphas (columns: the nodes cluster where the sharper profile bends E), from wpt's disk
+    cache or computed (a few seconds)."""
     alpha = min(float(alpha_x), float(alpha_y))
 
     def build():

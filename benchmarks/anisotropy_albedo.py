@@ -3,8 +3,8 @@ Kulla-Conty's compensation with wpt's azimuth-sliced tables, against the alterna
 isotropic table at wo's projected roughness (the rule docs/energy.md explains why wpt does not use).
 
 Every value is deterministic quadrature of the renderer's own float64 functions over microfacet
-normals (wpt.core.albedo.anisotropic_lobe_albedo's rule), so the table in docs/energy.md is
-reproduced exactly:
+normals (wpt.analysis.energy.directional_albedo), so the table in docs/energy.md is reproduced
+exactly:
 
     python benchmarks/anisotropy_albedo.py [--ndf ggx,beckmann] [--alpha 0.25,1] [--anisotropy 0.9]
 """
@@ -22,18 +22,6 @@ PHIS = (0.0, 20.0, 50.0, 80.0)  # 20, 50, 80: between the table's azimuth slices
 def direction(theta_deg: float, phi_deg: float) -> np.ndarray:
     t, p = np.radians(theta_deg), np.radians(phi_deg)
     return np.array([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)])
-
-
-def albedo(b, wo: np.ndarray) -> float:
-    """int f cos_i dwi of the float64 BSDF ``b`` at wo (the stretched rule over normals h)."""
-    from wpt.core.albedo import _stretched_rule
-
-    h, w = _stretched_rule(b.alpha_x, b.alpha_y)
-    do = h @ wo
-    wi = 2 * do[:, None] * h - wo
-    keep = (do > 0) & (wi[:, 2] > 0)
-    f = b.eval(np.broadcast_to(wo, wi[keep].shape).copy(), wi[keep])[:, 0]
-    return float(np.sum(f * w[keep] * 4 * do[keep]))
 
 
 def projected_rule_turquin(ndf: str, ax: float, ay: float, e_ss: float, wo: np.ndarray) -> float:
@@ -54,6 +42,7 @@ def main():
     ap.add_argument("--anisotropy", type=float, default=0.9)
     args = ap.parse_args()
     import wpt.bsdf
+    from wpt.analysis.energy import directional_albedo as albedo
 
     a = args.anisotropy
     print(f"albedo with F = 1, anisotropy {a}, height-correlated; columns theta_o/phi_o in degrees")

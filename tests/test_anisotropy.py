@@ -22,6 +22,7 @@ import wpt.ndf
 from wpt import names
 from wpt import scene as S
 from wpt.analysis.chi2 import chi2_test, mirror
+from wpt.analysis.energy import directional_albedo
 from wpt.errors import WptError
 
 NDFS = names.anisotropic_ndfs()
@@ -322,20 +323,6 @@ def test_bad_anisotropy_is_one_clear_error(call, message):
 # --- multiple scattering ------------------------------------------------------------------------
 
 
-def _albedo(b, wo):
-    """∫ f(ωo, ωi) cos θi dωi of a float64 BSDF at one ωo, deterministic: the stretched product rule
-    over microfacet normals of wpt.core.albedo (full azimuth: the integrand has no symmetry about
-    ωo here), ωi = reflect(ωo, h), dωi = 4 (ωo·h) dωh, on the normals with ωo·h > 0 whose ωi lies
-    above the horizon (the change of variables covers every ωi above it)."""
-    from wpt.core.albedo import _stretched_rule
-
-    h, w = _stretched_rule(b.alpha_x, b.alpha_y)
-    wi = 2 * (h @ wo)[:, None] * h - wo
-    keep = (wi[:, 2] > 0) & (h @ wo > 0)
-    f = b.eval(tile(wo, keep.sum()), wi[keep])[:, 0]
-    return float(np.sum(f * w[keep] * 4 * (h[keep] @ wo)))
-
-
 @pytest.mark.parametrize("mode", ("turquin", "kulla-conty"))
 @pytest.mark.parametrize("name, alpha", (("ggx", 0.25), ("ggx", 1.0), ("beckmann", 1.0)))
 def test_compensated_anisotropic_albedo_is_one(name, alpha, mode):
@@ -343,14 +330,14 @@ def test_compensated_anisotropic_albedo_is_one(name, alpha, mode):
     # anisotropic lobe's own loss at 17 azimuths of ωo (uniform in sin²φ; interpolated in between:
     # φo = 20°, 50° and 80° lie between slices): within 2e-3 at a = 0.9 (α_x/α_y = 10), θo up to
     # 85° (docs/energy.md tabulates more).
-    # The rule here integrates the single-scattering lobe to ~1e-4; the rest is the table's
-    # interpolation in μ and φ (docs/energy.md).
+    # The rule (wpt.analysis.energy.directional_albedo) integrates the single-scattering lobe to
+    # ~1e-4; the rest is the table's interpolation in μ and φ (docs/energy.md).
     bad = []
     b = wpt.bsdf.make("conductor", ndf=name, alpha=alpha, anisotropy=0.9, fresnel="one", multiscatter=mode,
                       precision="float64")
     for th in (0.0, 45.0, 75.0, 85.0):
         for ph in ((0.0,) if th == 0 else (0.0, 20.0, 50.0, 80.0)):
-            e = _albedo(b, sph(th, ph))
+            e = directional_albedo(b, sph(th, ph))
             if abs(e - 1) > 2e-3:
                 bad.append(f"theta_o={th} phi_o={ph}: {e:.5f}")
     assert not bad, f"{name}/{mode} alpha={alpha}: " + "; ".join(bad)
@@ -367,7 +354,7 @@ def test_anisotropic_albedo_table_matches_direct_quadrature():
     wo = np.array([sph(th, ph) for th in (20.0, 55.0, 80.0) for ph in (5.6, 33.0, 61.0, 84.4)])
     direct = albedo.anisotropic_lobe_albedo("ggx", b.alpha_x, b.alpha_y, "height-correlated", wo)
     # Turquin's f cos with F = 1 is f_ss cos / E_table(ωo): its albedo is E_direct / E_table
-    table = np.array([direct[i] / _albedo(b, wo[i]) for i in range(len(wo))])
+    table = np.array([direct[i] / directional_albedo(b, wo[i]) for i in range(len(wo))])
     assert np.max(np.abs(table - direct)) < 1.5e-3, np.abs(table - direct)
     old = albedo.ANISO_THETA_NODES, albedo.ANISO_PHI_NODES
     try:

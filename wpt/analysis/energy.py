@@ -16,6 +16,23 @@ from wpt.analysis.figures import _ndf_colours, matplotlib_figure, save_figure
 CURVE_ALPHAS = (0.25, 0.5, 1.0)
 
 
+def directional_albedo(bsdf, wo) -> float:
+    """int f(wo, wi) cos_i dwi of a float64 :class:`wpt.bsdf.Bsdf` (any kind and mode, isotropic or
+    not) at one direction ``wo``, deterministic: the rule over microfacet normals h of
+    :func:`wpt.core.albedo.anisotropic_lobe_albedo`, wi = reflect(wo, h), dwi = 4 (wo.h) dh, on the
+    normals with wo.h > 0 whose wi lies above the horizon (the change of variables covers every wi
+    there; a lobe added to the microfacet one, Kulla-Conty's, is smooth in h too)."""
+    from wpt.core.albedo import _stretched_rule  # lazy: Warp
+
+    wo = np.asarray(wo, np.float64)
+    h, w = _stretched_rule(bsdf.alpha_x, bsdf.alpha_y)
+    do = h @ wo
+    wi = 2 * do[:, None] * h - wo
+    keep = (do > 0) & (wi[:, 2] > 0)
+    f = bsdf.eval(np.broadcast_to(wo, wi[keep].shape).copy(), wi[keep])[:, 0]
+    return float(np.sum(f * w[keep] * 4 * do[keep]))
+
+
 def e_mu_columns(ndfs: Sequence[str], masking: str) -> dict[str, np.ndarray]:
     """``mu``, then ``<ndf>_a<alpha>`` = E(mu) on wpt.core.albedo.MU for each NDF and alpha of
     :data:`CURVE_ALPHAS` (direct quadrature, not interpolated)."""

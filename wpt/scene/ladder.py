@@ -196,12 +196,14 @@ def default_ladder(
                                              anisotropy=a or 0.0))
             c = centers[j * n + i]
             v, f, nn = icosphere(c, 1.0, ICOSPHERE_SUBDIVISIONS)
-            objects.append(MeshObject(v, f, nn, material=len(materials) - 1, name=f"sphere_{j}_{i}",
-                                      tangents=radial_tangents(v, c, LADDER_TANGENT_AXIS), tangent_rule="radial"))
+            # tangents only where anisotropy may read them (an isotropic ladder neither stores nor hashes them)
+            t = None if anisotropy is None else radial_tangents(v, c, LADDER_TANGENT_AXIS)
+            objects.append(MeshObject(v, f, nn, material=len(materials) - 1, name=f"sphere_{j}_{i}", tangents=t,
+                                      tangent_rule="radial"))
     materials.append(Material(kind="diffuse", base=GROUND_ALBEDO, name="ground"))
     gv, gf, gn = quad((0.0, 0.0, 0.0), (GROUND_SIZE, GROUND_SIZE), (0.0, 1.0, 0.0))
-    objects.append(MeshObject(gv, gf, gn, material=len(materials) - 1, name="ground",
-                              tangents=plane_tangents(gv, (0.0, 1.0, 0.0)), tangent_rule="plane"))
+    objects.append(MeshObject(gv, gf, gn, material=len(materials) - 1, name="ground", tangent_rule="plane",
+                              tangents=None if anisotropy is None else plane_tangents(gv, (0.0, 1.0, 0.0))))
 
     lv, lf, _ = quad(LADDER_LIGHT_CENTER, (LADDER_LIGHT_SIZE, LADDER_LIGHT_SIZE), (0.0, -1.0, 0.0))
     light = AreaLight(lv, lf, LADDER_LIGHT_RADIANCE, name="key")
